@@ -1,0 +1,72 @@
+"""The homogeneous scattering medium."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["Medium"]
+
+
+def _finite(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class Medium:
+    """Scattering coefficients of a homogeneous medium.
+
+    Parameters
+    ----------
+    sigma_t : float
+        Extinction coefficient, 1/px inside the solver (model.md), > 0.
+    albedo : float
+        Single-scattering albedo ``sigma_s / sigma_t``, in [0, 1].
+    g : float
+        Henyey-Greenstein mean cosine, in (-1, 1).
+    """
+
+    sigma_t: float
+    albedo: float
+    g: float = 0.0
+
+    def __post_init__(self):
+        sigma_t = _finite("sigma_t", self.sigma_t)
+        albedo = _finite("albedo", self.albedo)
+        g = _finite("g", self.g)
+        if sigma_t <= 0:
+            raise ValueError(f"sigma_t must be > 0, got {sigma_t!r}")
+        if not 0.0 <= albedo <= 1.0:
+            raise ValueError(f"albedo must lie in [0, 1], got {albedo!r}")
+        if not -1.0 < g < 1.0:
+            raise ValueError(f"g must lie in (-1, 1), got {g!r}")
+        object.__setattr__(self, "sigma_t", sigma_t)
+        object.__setattr__(self, "albedo", albedo)
+        object.__setattr__(self, "g", g)
+
+    @classmethod
+    def from_sigma_s(cls, sigma_t, sigma_s, g=0.0):
+        """Build from extinction and scattering coefficients (``0 <= sigma_s <= sigma_t``)."""
+        sigma_t = _finite("sigma_t", sigma_t)
+        sigma_s = _finite("sigma_s", sigma_s)
+        if sigma_t <= 0:
+            raise ValueError(f"sigma_t must be > 0, got {sigma_t!r}")
+        if not 0.0 <= sigma_s <= sigma_t:
+            raise ValueError(f"sigma_s must lie in [0, sigma_t={sigma_t}], got {sigma_s!r}")
+        return cls(sigma_t, sigma_s / sigma_t, g)
+
+    @property
+    def sigma_s(self):
+        """Scattering coefficient, same unit as ``sigma_t``."""
+        return self.albedo * self.sigma_t
+
+    @property
+    def sigma_a(self):
+        """Absorption coefficient ``sigma_t - sigma_s``."""
+        return self.sigma_t - self.sigma_s
+
+    def scaled(self, factor):
+        """The same medium with coefficients multiplied by ``factor`` (a unit change)."""
+        return Medium(self.sigma_t * factor, self.albedo, self.g)

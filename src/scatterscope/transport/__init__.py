@@ -1,0 +1,8 @@
+"""Light transport of the plane model: the beam, the bounce recursion, and a Monte Carlo reference."""
+
+from .beam import beam_fluence
+from .montecarlo import MCResult, render_mc
+from .solver import Bounces, render_bounces
+from .sweep import propagate, propagate_reference
+
+__all__ = ["beam_fluence", "Bounces", "render_bounces", "MCResult", "render_mc", "propagate", "propagate_reference"]

@@ -1,0 +1,62 @@
+"""The unscattered beam ``L_0`` and its fluence per pixel (model.md)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .raster import box_span, deposit
+
+__all__ = ["beam_fluence"]
+
+
+@njit(cache=True)
+def _rasterize(img, u, power, ex, ey, tx, ty, wx, wy, sigma_t):
+    ny, nx = img.shape
+    for r in range(u.shape[0]):
+        if power[r] == 0.0:
+            continue
+        px = ex + u[r] * tx
+        py = ey + u[r] * ty
+        t0, t1 = box_span(px, py, wx, wy, nx, ny)
+        ta = max(t0, 0.0)
+        if t1 > ta:
+            deposit(img, px, py, wx, wy, ta, t1, power[r], sigma_t, ta)
+
+
+def beam_fluence(geometry, sigma_t, *, pattern=None, rays_per_px=64):
+    """Fluence of the unscattered beam integrated over each pixel, region-local.
+
+    Each lit ray carries irradiance 1 per pixel of width across the rays and
+    decays as ``exp(-sigma_t d)``, ``d`` the distance travelled inside the
+    region. The beam is cut into ``rays_per_px`` sub-rays per pixel of entry;
+    along each the integral over a pixel is exact, across them the midpoint
+    rule holds (error ``O(rays_per_px^-2)`` in pixels the beam's edges or a
+    pixel's corners cut).
+
+    Parameters
+    ----------
+    geometry : Geometry
+    sigma_t : float
+        Extinction coefficient, 1/px.
+    pattern : Pattern, optional
+        Which entry rays are lit; all of them by default.
+    rays_per_px : int
+
+    Returns
+    -------
+    ndarray of shape (ny, nx), float64
+        ``integral over the pixel of exp(-sigma_t d) dA`` on lit rays, px^2.
+    """
+    (ex, ey), (tx, ty) = geometry.local_entry()
+    length = geometry.entry_length
+    n = max(1, math.ceil(length * rays_per_px))
+    u = (np.arange(n) + 0.5) * (length / n)
+    lit = np.ones(n) if pattern is None else pattern.irradiance(u)
+    power = lit * (geometry.beam_width / n)
+    img = np.zeros((geometry.ny, geometry.nx))
+    wx, wy = geometry.direction
+    _rasterize(img, u, power, ex, ey, tx, ty, wx, wy, float(sigma_t))
+    return img

@@ -1,0 +1,184 @@
+"""Independent Monte Carlo renderer of the plane model (model.md, "Checks").
+
+Photons start on the lit entry rays, fly free paths drawn with rate
+``sigma_t``, scatter into an in-plane direction drawn from ``p`` restricted
+to the circle with their weight multiplied by ``albedo * share``, and are
+lost at the walls. Bounce ``k`` is tallied either at the k-th collision
+(``"collision"``: add ``w * albedo * p(pi/2)`` to its pixel, model.md's
+estimator) or along the flight that ends in it (``"track"``: add
+``w * sigma_s * p(pi/2)`` times the chord through every pixel crossed, the
+track-length estimator of the same fluence, with lower variance).
+
+Batches run in parallel, each with its own splitmix64 stream drawn from the
+seed, so results do not depend on the number of threads; the spread of the
+batch images gives the noise estimate.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from ..phase import PlanePhase
+from .raster import box_span, deposit
+
+__all__ = ["MCResult", "render_mc"]
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+
+
+@njit(cache=True)
+def _uniform(state):
+    """Next double in [0, 1) of a splitmix64 stream held in ``state[0]``."""
+    state[0] += _GOLDEN
+    z = state[0]
+    z = (z ^ (z >> _S30)) * _MIX1
+    z = (z ^ (z >> _S27)) * _MIX2
+    z = z ^ (z >> _S31)
+    return float(z >> _S11) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True)
+def _lit(u, code, width, shift):
+    if code == 0:
+        return 1.0
+    phase = (u - shift) % (2.0 * width)
+    if code == 1:
+        return 1.0 if phase < width else 0.0
+    return 0.5 * (1.0 + math.cos(math.pi * phase / width))
+
+
+@njit(cache=True)
+def _sample_offset(xi, theta_tab, cdf_tab):
+    k = np.searchsorted(cdf_tab, xi, side="right") - 1
+    k = min(max(k, 0), cdf_tab.shape[0] - 2)
+    span = cdf_tab[k + 1] - cdf_tab[k]
+    frac = (xi - cdf_tab[k]) / span if span > 0.0 else 0.5
+    return theta_tab[k] + frac * (theta_tab[k + 1] - theta_tab[k])
+
+
+@njit(parallel=True, cache=True)
+def _trace(out, counts, seeds, n_photons, entry, theta0, w0, sigma_t, albedo, camera, share,
+           pattern, theta_tab, cdf_tab, track):
+    n_batches, n_bounces, ny, nx = out.shape
+    ex, ey, tx, ty, length = entry
+    code, width, shift = pattern
+    for b in prange(n_batches):
+        state = np.empty(1, np.uint64)
+        state[0] = seeds[b]
+        img = out[b]
+        collisions = 0
+        for _ in range(n_photons):
+            u = _uniform(state) * length
+            w = w0 * _lit(u, int(code), width, shift)
+            if w == 0.0:
+                continue
+            x, y = ex + u * tx, ey + u * ty
+            theta = theta0
+            wx, wy = math.cos(theta), math.sin(theta)
+            t0, t1 = box_span(x, y, wx, wy, nx, ny)
+            if t1 <= max(t0, 0.0):
+                continue
+            x += wx * max(t0, 0.0)
+            y += wy * max(t0, 0.0)
+            for k in range(n_bounces):
+                free = -math.log(1.0 - _uniform(state)) / sigma_t
+                wall = box_span(x, y, wx, wy, nx, ny)[1]
+                if track:
+                    deposit(img[k], x, y, wx, wy, 0.0, min(free, wall), w * albedo * sigma_t * camera, 0.0, 0.0)
+                if free >= wall:
+                    break
+                x += wx * free
+                y += wy * free
+                collisions += 1
+                if not track:
+                    ix = min(max(int(math.floor(x)), 0), nx - 1)
+                    iy = min(max(int(math.floor(y)), 0), ny - 1)
+                    img[k, iy, ix] += w * albedo * camera
+                w *= albedo * share
+                theta += _sample_offset(_uniform(state), theta_tab, cdf_tab)
+                wx, wy = math.cos(theta), math.sin(theta)
+        counts[b] = collisions
+
+
+@dataclass(frozen=True, eq=False)
+class MCResult:
+    """Monte Carlo bounce images (region-local, physical ``sigma_s``).
+
+    Attributes
+    ----------
+    images : ndarray of shape (K, ny, nx)
+        Mean over batches of ``I_k``, integrated over each pixel.
+    stderr : ndarray of shape (K, ny, nx)
+        Standard error of ``images`` per pixel, from the spread of the batches.
+    photons : int
+    collisions : int
+        Scattering events simulated inside the region.
+    seconds : float
+        Wall time of the tracing (compilation excluded after the first call).
+    """
+
+    images: np.ndarray
+    stderr: np.ndarray
+    photons: int
+    collisions: int
+    seconds: float
+
+    def noise(self):
+        """Relative L2 noise of each bounce image: ``||stderr|| / ||images||``."""
+        num = np.sqrt((self.stderr**2).sum(axis=(1, 2)))
+        return num / np.maximum(np.sqrt((self.images**2).sum(axis=(1, 2))), 1e-300)
+
+
+def render_mc(medium, geometry, *, bounces=8, pattern=None, phase="paper", photons=1_000_000,
+              seed=0, batches=16, estimator="track"):
+    """Render ``I_1..I_K`` of the plane model by Monte Carlo.
+
+    Parameters
+    ----------
+    medium : Medium
+        Coefficients in 1/px.
+    geometry : Geometry
+    bounces : int
+    pattern : Pattern, optional
+    phase : {"paper", "flatland"}
+    photons : int
+        Total photons, split evenly over ``batches``.
+    seed : int
+    batches : int
+        Independent batches (>= 2) for the noise estimate.
+    estimator : {"track", "collision"}
+
+    Returns
+    -------
+    MCResult
+    """
+    if estimator not in ("track", "collision"):
+        raise ValueError(f"estimator must be 'track' or 'collision', got {estimator!r}")
+    if int(batches) < 2 or int(photons) < int(batches):
+        raise ValueError(f"need batches >= 2 and photons >= batches, got {batches!r}, {photons!r}")
+    if int(bounces) < 1:
+        raise ValueError(f"bounces must be >= 1, got {bounces!r}")
+    ph = PlanePhase(medium.g, phase)
+    theta_tab, cdf_tab = ph.sampling_table
+    per_batch = int(photons) // int(batches)
+    (ex, ey), (tx, ty) = geometry.local_entry()
+    code = (0, 0.0, 0.0) if pattern is None else (pattern.code, pattern.width, pattern.shift)
+    out = np.zeros((int(batches), int(bounces), geometry.ny, geometry.nx))
+    counts = np.zeros(int(batches), np.int64)
+    seeds = np.random.SeedSequence(int(seed)).generate_state(int(batches), dtype=np.uint64)
+    start = time.perf_counter()
+    _trace(out, counts, seeds, per_batch, (ex, ey, tx, ty, geometry.entry_length),
+           math.radians(geometry.direction_deg), geometry.beam_width / per_batch,
+           medium.sigma_t, medium.albedo, ph.camera, ph.share,
+           (float(code[0]), float(code[1]), float(code[2])), theta_tab, cdf_tab, estimator == "track")
+    seconds = time.perf_counter() - start
+    stderr = out.std(axis=0, ddof=1) / math.sqrt(out.shape[0])
+    return MCResult(out.mean(axis=0), stderr, per_batch * int(batches), int(counts.sum()), seconds)

@@ -1,0 +1,168 @@
+"""Deterministic bounce recursion of the plane model, ``L_k = T L_{k-1}`` (Eq. 4)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import Geometry, Pattern
+from ..phase import PlanePhase
+from .beam import beam_fluence
+from .sweep import propagate
+
+__all__ = ["Bounces", "render_bounces"]
+
+
+@dataclass(frozen=True, eq=False)
+class Bounces:
+    """Per-bounce images and light fields rendered with ``sigma_s = 1``.
+
+    The paper's first step (Sec. 5.3): ``T`` is applied with ``sigma_s = 1``,
+    so bounce ``k`` is the physical one divided by ``sigma_s^k``; any
+    ``sigma_s`` is then a weighting, Eq. (11), with no re-rendering.
+    Arrays are region-local (``geometry.embed`` places them in the frame).
+
+    Attributes
+    ----------
+    sigma_t : float
+        Extinction coefficient used in ``T``, 1/px.
+    phase : PlanePhase
+    geometry : Geometry
+    angles : ndarray of shape (n_angles,)
+        Travel direction at the centre of each light-field bin, rad.
+    unit_images : ndarray of shape (K, ny, nx)
+        ``I_k / sigma_s^k``, k = 1..K, integrated over each pixel.
+    unit_lightfields : ndarray of shape (K, n_angles, ny, nx) or None
+        ``L_k / sigma_s^k``, k = 1..K: radiance averaged over each pixel and
+        direction bin (per unit irradiance of the beam).
+    beam : ndarray of shape (ny, nx)
+        Fluence of ``L_0`` integrated over each pixel, px^2.
+    """
+
+    sigma_t: float
+    phase: PlanePhase
+    geometry: object
+    angles: np.ndarray
+    unit_images: np.ndarray
+    unit_lightfields: np.ndarray | None
+    beam: np.ndarray
+
+    @property
+    def n_bounces(self):
+        return self.unit_images.shape[0]
+
+    def _weights(self, sigma_s):
+        return float(sigma_s) ** np.arange(1, self.n_bounces + 1)
+
+    def images(self, sigma_s):
+        """Physical bounce images ``I_k`` for scattering coefficient ``sigma_s`` (1/px)."""
+        return self.unit_images * self._weights(sigma_s)[:, None, None]
+
+    def lightfields(self, sigma_s):
+        """Physical bounce light fields ``L_k`` for ``sigma_s`` (1/px)."""
+        if self.unit_lightfields is None:
+            raise ValueError("light fields were not kept: render with lightfields=True")
+        return self.unit_lightfields * self._weights(sigma_s)[:, None, None, None]
+
+    def total(self, sigma_s):
+        """Sum of the bounce images, the image of Eq. (6) truncated at K bounces."""
+        return np.tensordot(self._weights(sigma_s), self.unit_images, axes=1)
+
+
+def _refined(geometry, factor):
+    """The geometry on a grid ``factor`` times finer, region-local, lengths in fine pixels."""
+    (ex, ey), (tx, ty) = geometry.local_entry()
+    n = geometry.entry_length * factor
+    entry = ((ex * factor, ey * factor), (ex * factor + tx * n, ey * factor + ty * n))
+    return Geometry((0, 0, geometry.nx * factor, geometry.ny * factor), entry, geometry.direction_deg)
+
+
+def _bin(fine, factor):
+    """Sum ``factor x factor`` blocks of the last two axes."""
+    shape = fine.shape[:-2] + (fine.shape[-2] // factor, factor, fine.shape[-1] // factor, factor)
+    return fine.reshape(shape).sum(axis=(-3, -1))
+
+
+def render_bounces(sigma_t, geometry, *, g=0.0, bounces=8, pattern=None, phase="paper",
+                   n_angles=64, supersample=2, lightfields=False):
+    """Render the bounce images of the plane model (model.md) with ``sigma_s = 1``.
+
+    Discretisation (``docs/model.md`` of the project): the beam ``L_0`` is
+    exact (``beam_fluence``); light fields are bin averages over
+    ``n_angles`` direction bins offset so that one bin is centred on the beam;
+    scattering uses the bin-averaged kernel ``PlanePhase.bin_kernel`` (a
+    matrix product over the angle axis); propagation is ``sweep.propagate``.
+
+    Parameters
+    ----------
+    sigma_t : float
+        Extinction coefficient, 1/px (a ``Medium`` may be passed instead; its
+        ``g`` is then used).
+    geometry : Geometry
+    g : float
+        HG mean cosine.
+    bounces : int
+        Number of bounce images K.
+    pattern : Pattern, optional
+        Lit entry rays; all by default.
+    phase : {"paper", "flatland"}
+    n_angles : int
+    supersample : int
+        The solver's grid is this many times finer than the pixels; results
+        are binned back. The error falls about as ``supersample^-1.5``
+        (``docs/model.md``).
+    lightfields : bool
+        Keep ``L_1..L_K`` (costs one more propagation and K light fields of memory).
+
+    Returns
+    -------
+    Bounces
+    """
+    if hasattr(sigma_t, "sigma_t"):
+        sigma_t, g = sigma_t.sigma_t, sigma_t.g
+    if not (math.isfinite(sigma_t) and sigma_t > 0):
+        raise ValueError(f"sigma_t must be > 0, got {sigma_t!r}")
+    if int(bounces) < 1:
+        raise ValueError(f"bounces must be >= 1, got {bounces!r}")
+    if int(n_angles) < 8:
+        raise ValueError(f"n_angles must be >= 8, got {n_angles!r}")
+    if int(supersample) < 1:
+        raise ValueError(f"supersample must be >= 1, got {supersample!r}")
+    bounces, n_angles, s = int(bounces), int(n_angles), int(supersample)
+    fine = _render_unit(sigma_t / s, _refined(geometry, s), PlanePhase(g, phase), bounces,
+                        None if pattern is None else Pattern(pattern.width * s, pattern.shift * s, pattern.kind),
+                        n_angles, lightfields)
+    # Fine units: lengths and the beam's irradiance per width are s times larger (docs/model.md).
+    k = np.arange(1, bounces + 1, dtype=float)
+    images = _bin(fine.unit_images, s) * s ** -(k + 1)[:, None, None]
+    fields = None
+    if lightfields:
+        fields = (_bin(fine.unit_lightfields, s) * (s ** -(k + 2))[:, None, None, None]).astype(np.float32)
+    return Bounces(float(sigma_t), fine.phase, geometry, fine.angles, images, fields, _bin(fine.beam, s) / s**2)
+
+
+def _render_unit(sigma_t, geometry, ph, bounces, pattern, n_angles, lightfields):
+    """The recursion on the solver's own grid (one pixel = one cell)."""
+    d = 2.0 * np.pi / n_angles
+    angles = math.radians(geometry.direction_deg) + d * np.arange(n_angles)
+    beam = beam_fluence(geometry, sigma_t, pattern=pattern)
+    kernel = ph.bin_kernel(n_angles) * d
+    offsets = (np.arange(n_angles)[:, None] - np.arange(n_angles)[None, :]) % n_angles
+    scatter = kernel[offsets].astype(np.float32)
+
+    images = np.empty((bounces,) + beam.shape)
+    images[0] = ph.camera * beam
+    fields = np.empty((bounces, n_angles) + beam.shape, np.float32) if lightfields else None
+    emission = (ph.beam_kernel(n_angles)[:, None, None] * beam[None]).astype(np.float32)
+    sweeps = bounces if lightfields else bounces - 1
+    for k in range(1, sweeps + 1):
+        field = propagate(emission, angles, sigma_t)
+        if lightfields:
+            fields[k - 1] = field
+        if k < bounces:
+            images[k] = ph.camera * d * field.sum(axis=0, dtype=np.float64)
+            if k < sweeps:
+                emission = (scatter @ field.reshape(n_angles, -1)).reshape(field.shape)
+    return Bounces(float(sigma_t), ph, geometry, angles, images, fields, beam)
