@@ -38,15 +38,18 @@ def _sweep(src, dst, along, across, sigma_t):
     f_out = -math.expm1(-tau) / sigma_t
     f_in = -math.expm1(-tau) / tau
     f_q = (1.0 - f_in) / sigma_t
-    b_first = math.floor(-slope * 0.5)
-    b_last = math.floor(-slope * (n1 - 0.5))
+    # The shear is anchored at the middle of the marched axis, so that a
+    # mirrored setup gives the mirrored result.
+    mid = 0.5 * n1
+    b_first = math.floor(-slope * (0.5 - mid))
+    b_last = math.floor(-slope * (n1 - 0.5 - mid))
     b_min = min(b_first, b_last)
     size = n0 + 2 + abs(b_last - b_first)
     state = np.zeros(size)
     mean = np.zeros(size)
     for step in range(n1):
         j = step if along > 0.0 else n1 - 1 - step
-        z = -slope * (j + 0.5)
+        z = -slope * (j + 0.5 - mid)
         base = math.floor(z)
         f = z - base
         off = int(base - b_min)
@@ -67,7 +70,8 @@ def _sweep(src, dst, along, across, sigma_t):
 @njit(parallel=True, cache=True)
 def _propagate(source, cos_t, sin_t, sigma_t, out):
     for m in prange(source.shape[0]):
-        if abs(cos_t[m]) >= abs(sin_t[m]):
+        # the tolerance keeps mirrored diagonal bins on the same sweep axis
+        if abs(cos_t[m]) >= abs(sin_t[m]) - 1e-12:
             _sweep(source[m], out[m], cos_t[m], sin_t[m], sigma_t)
         else:
             _sweep(source[m].T, out[m].T, sin_t[m], cos_t[m], sigma_t)

@@ -1,0 +1,156 @@
+"""The ``scatterscope`` command line: a thin layer over the library."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .capture import CaptureError, read_capture_toml
+from .medium import Medium
+from .store import OutputExistsError, output_folder, write_lightfield, write_tiff
+from .transport import render_bounces, render_mc
+
+EXAMPLE = "milk"
+DEMO_MEDIUM = {"sigma_t": 0.5, "albedo": 0.8, "g": 0.3}
+
+
+class UsageError(Exception):
+    """A user mistake: printed as one line, exit code 2."""
+
+
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _float(text):
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="scatterscope", description="Bounce-by-bounce analysis of light scattering in translucent media.")
+    p.add_argument("--version", action="version", version=f"scatterscope {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("render", help="render per-bounce images and light fields of the plane model for a capture's geometry")
+    r.add_argument("capture", help="capture folder (with capture.toml)")
+    _medium_args(r)
+    r.add_argument("--bounces", type=_positive_int, default=8, help="number of bounce images K (default 8)")
+    r.add_argument("--method", choices=("solver", "mc"), default="solver", help="deterministic solver (default) or Monte Carlo")
+    r.add_argument("--phase", choices=("paper", "flatland"), default="paper", help="in-plane phase function (default: the paper's)")
+    r.add_argument("--angles", type=_positive_int, default=64, help="solver: direction bins (default 64)")
+    r.add_argument("--supersample", type=_positive_int, default=2, help="solver: grid cells per pixel side (default 2)")
+    r.add_argument("--photons", type=_positive_int, default=4_000_000, help="mc: photons (default 4e6)")
+    r.add_argument("--seed", type=int, default=0, help="mc: random seed (default 0)")
+    r.add_argument("--out", type=Path, help="output folder (default: render-<capture name>)")
+    r.add_argument("--force", action="store_true", help="replace an existing output folder")
+
+    d = sub.add_parser("demo", help="render the built-in example and check the solver against the Monte Carlo")
+    d.add_argument("--out", type=Path, default=Path("demo-out"), help="output folder (default demo-out)")
+    d.add_argument("--force", action="store_true", help="replace an existing output folder")
+    return p
+
+
+def _medium_args(p):
+    p.add_argument("--sigma-t", type=_float, required=True, help="extinction coefficient (1/mm with camera.pixel_size_mm, else 1/px)")
+    p.add_argument("--albedo", type=_float, required=True, help="single-scattering albedo sigma_s / sigma_t, in [0, 1]")
+    p.add_argument("--g", type=_float, required=True, help="Henyey-Greenstein mean cosine, in (-1, 1)")
+
+
+def _medium(info, sigma_t, albedo, g):
+    try:
+        return Medium(sigma_t, albedo, g).scaled(info.to_px(1.0))
+    except ValueError as exc:
+        raise UsageError(f"bad medium: {exc}") from None
+
+
+def _render(info, medium, args, out):
+    """Render into the folder ``out``; returns a summary dict."""
+    geo = info.geometry
+    start = time.perf_counter()
+    if args.method == "solver":
+        b = render_bounces(medium, geo, bounces=args.bounces, phase=args.phase, n_angles=args.angles,
+                           supersample=args.supersample, lightfields=True)
+        images, noise = b.images(medium.sigma_s), None
+        write_lightfield(out / "lightfield.h5", b, medium.sigma_s, unit_scale=info.to_px(1.0),
+                         attrs={"unit": info.unit, "method": "solver"})
+    else:
+        mc = render_mc(medium, geo, bounces=args.bounces, phase=args.phase, photons=args.photons, seed=args.seed)
+        images, noise = mc.images, mc.noise()
+        for k, err in enumerate(mc.stderr, start=1):
+            write_tiff(out / f"bounce_{k}_stderr.tiff", geo.embed(err))
+    for k, img in enumerate(images, start=1):
+        write_tiff(out / f"bounce_{k}.tiff", geo.embed(img))
+    summary = {
+        "format": "scatterscope-render/1",
+        "capture": str(info.folder),
+        "unit": info.unit,
+        "medium": {"sigma_t": medium.sigma_t / info.to_px(1.0), "albedo": medium.albedo, "g": medium.g,
+                   "sigma_t_per_px": medium.sigma_t, "sigma_s_per_px": medium.sigma_s},
+        "method": args.method,
+        "phase": args.phase,
+        "bounce_sums": [float(v) for v in images.sum(axis=(1, 2))],
+        "seconds": round(time.perf_counter() - start, 3),
+    }
+    if noise is not None:
+        summary["mc_relative_noise"] = [float(v) for v in noise]
+    (out / "render.json").write_text(json.dumps(summary, indent=1) + "\n")
+    return summary, images
+
+
+def cmd_render(args):
+    info = read_capture_toml(args.capture)
+    medium = _medium(info, args.sigma_t, args.albedo, args.g)
+    out = args.out or Path(f"render-{Path(args.capture).resolve().name}")
+    with output_folder(out, force=args.force) as tmp:
+        summary, _ = _render(info, medium, args, tmp)
+    sums = ", ".join(f"{v:.4g}" for v in summary["bounce_sums"])
+    print(f"rendered {args.bounces} bounces ({args.method}, {summary['seconds']} s) into {out}\nbounce sums: {sums}")
+
+
+def cmd_demo(args):
+    with resources.as_file(resources.files("scatterscope") / "examples" / EXAMPLE) as folder:
+        info = read_capture_toml(folder)
+    medium = _medium(info, **DEMO_MEDIUM)
+    ns = argparse.Namespace(method="solver", bounces=6, phase="paper", angles=64, supersample=2)
+    print(f"scatterscope demo: plane model of a milk-like medium, sigma_t {DEMO_MEDIUM['sigma_t']}/mm, "
+          f"albedo {medium.albedo}, g {medium.g}, {info.geometry.nx} x {info.geometry.ny} px")
+    with output_folder(args.out, force=args.force) as tmp:
+        summary, images = _render(info, medium, ns, tmp)
+        mc = render_mc(medium, info.geometry, bounces=6, photons=2_000_000, seed=1)
+    total = images.sum()
+    print(f"solver: {summary['seconds']} s for 6 bounces; Monte Carlo check: {mc.seconds:.1f} s, {mc.photons:.0e} photons")
+    print(" k   share of I   solver vs MC (rel. L2)   MC noise")
+    for k in range(6):
+        err = np.linalg.norm(images[k] - mc.images[k]) / np.linalg.norm(mc.images[k])
+        print(f" {k + 1}   {images[k].sum() / total:10.3f}   {err:22.4f}   {mc.noise()[k]:8.4f}")
+    print(f"wrote bounce_1..6.tiff, lightfield.h5 and render.json to {args.out}")
+
+
+def main(argv=None):
+    args = _parser().parse_args(argv)
+    try:
+        {"render": cmd_render, "demo": cmd_demo}[args.command](args)
+    except (UsageError, CaptureError, OutputExistsError) as exc:
+        print(f"scatterscope: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,83 @@
+"""Writing results: atomic output folders, float TIFF images, HDF5 light fields."""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["OutputExistsError", "output_folder", "write_tiff", "write_lightfield"]
+
+
+class OutputExistsError(FileExistsError):
+    """The output folder exists and ``force`` was not given."""
+
+
+@contextmanager
+def output_folder(path, *, force=False):
+    """Yield a temporary folder that becomes ``path`` only if the block succeeds.
+
+    Nothing half-written is ever left at ``path``; an existing ``path`` is
+    replaced only with ``force``, and only after the new one is complete.
+    """
+    path = Path(path)
+    if path.exists() and not force:
+        raise OutputExistsError(f"{path}: output exists; use --force to replace it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = None
+    if path.exists():
+        old = path.with_name(f".{path.name}.old")
+        shutil.rmtree(old, ignore_errors=True)
+        path.rename(old)
+    tmp.rename(path)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def write_tiff(path, image):
+    """Write a float32, linear, single-page TIFF."""
+    import tifffile
+
+    tifffile.imwrite(path, np.asarray(image, dtype=np.float32), photometric="minisblack")
+
+
+def write_lightfield(path, bounces, sigma_s, *, unit_scale=1.0, attrs=None):
+    """Write the bounce light fields ``L_k`` of a ``Bounces`` result to HDF5.
+
+    Datasets: ``L`` (bounce, theta, y, x), float32, radiance averaged over
+    each pixel and direction bin, per unit beam irradiance; ``theta`` (rad),
+    ``x`` and ``y`` (pixel-centre coordinates of the camera image, px),
+    ``bounce`` (1..K), ``images`` (bounce, y, x), and ``beam`` (fluence of ``L_0``).
+    """
+    import h5py
+
+    geo = bounces.geometry
+    x0, y0, x1, y1 = geo.region
+    with h5py.File(path, "w") as f:
+        d = f.create_dataset("L", data=bounces.lightfields(sigma_s), compression="gzip", shuffle=True)
+        d.attrs["axes"] = ["bounce", "theta", "y", "x"]
+        d.attrs["units"] = "radiance per unit beam irradiance, averaged over pixel and direction bin (1/(px rad))"
+        f.create_dataset("theta", data=bounces.angles).attrs["units"] = "rad, travel direction, 0 = +x, pi/2 = +y"
+        f.create_dataset("x", data=np.arange(x0, x1) + 0.5).attrs["units"] = "px, pixel-centre column coordinate"
+        f.create_dataset("y", data=np.arange(y0, y1) + 0.5).attrs["units"] = "px, pixel-centre row coordinate"
+        f.create_dataset("bounce", data=np.arange(1, bounces.n_bounces + 1))
+        f.create_dataset("images", data=bounces.images(sigma_s).astype(np.float32)).attrs["units"] = \
+            "I_k integrated over each pixel, unit beam irradiance per px of width"
+        f.create_dataset("beam", data=bounces.beam.astype(np.float32)).attrs["units"] = "px^2, fluence of L_0 integrated over each pixel"
+        f.attrs["region"] = list(geo.region)
+        f.attrs["sigma_t_per_px"] = bounces.sigma_t
+        f.attrs["sigma_s_per_px"] = float(sigma_s)
+        f.attrs["g"] = bounces.phase.g
+        f.attrs["phase"] = bounces.phase.variant
+        f.attrs["coefficient_scale_px_per_unit"] = unit_scale
+        for key, value in (attrs or {}).items():
+            f.attrs[key] = value

@@ -1,0 +1,54 @@
+"""I_1 against the closed form sigma_s p(pi/2) exp(-sigma_t d), integrated over each pixel."""
+
+import numpy as np
+import pytest
+
+from scatterscope import Geometry, Medium, Pattern, PlanePhase, beam_fluence, render_bounces
+
+
+def closed_form_i1(medium, direction_deg, shape, entry_rows=(10.0, 50.0)):
+    """Exact pixel integral on pixels whose four corners all lie in the beam (others NaN)."""
+    ny, nx = shape
+    c = np.cos(np.radians(direction_deg))
+    tan = np.tan(np.radians(direction_deg))
+    rate = medium.sigma_t / c  # d = x / cos for rays entering at x = 0
+    j = np.arange(nx)
+    col = (np.exp(-rate * j) - np.exp(-rate * (j + 1))) / rate
+    y_corner = np.arange(ny + 1)[:, None] - tan * np.arange(nx + 1)[None, :]
+    inside = (y_corner >= entry_rows[0]) & (y_corner <= entry_rows[1])
+    full = inside[:-1, :-1] & inside[1:, :-1] & inside[:-1, 1:] & inside[1:, 1:]
+    img = np.broadcast_to(medium.sigma_s * PlanePhase(medium.g).camera * col, shape)
+    return np.where(full, img, np.nan)
+
+
+@pytest.mark.parametrize("direction", [0.0, 20.0, -35.0])
+@pytest.mark.parametrize("sigma_t", [0.1, 0.25, 1.0])
+def test_single_scattering_matches_closed_form(direction, sigma_t):
+    geo = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), direction)
+    m = Medium(sigma_t, 0.8, 0.4)
+    i1 = render_bounces(m, geo, bounces=1).images(m.sigma_s)[0]
+    expect = closed_form_i1(m, direction, i1.shape)
+    full = np.isfinite(expect) & (expect > 1e-12)
+    assert full.sum() > 200
+    np.testing.assert_allclose(i1[full], expect[full], rtol=1e-3)
+
+
+def test_beam_power_is_conserved_without_attenuation_limit():
+    # sum of the pixel integrals of exp(-s d) over a beam that reaches the far wall
+    geo = Geometry((0, 0, 30, 20), ((0.0, 5.0), (0.0, 15.0)), 0.0)
+    s = 0.2
+    total = beam_fluence(geo, s).sum()
+    assert total == pytest.approx(10 * (1 - np.exp(-s * 30)) / s, rel=1e-12)
+
+
+def test_stripes_light_only_their_rows():
+    geo = Geometry((0, 0, 20, 20), ((0.0, 0.0), (0.0, 16.0)), 0.0)
+    phi = beam_fluence(geo, 0.1, pattern=Pattern(4, 2))
+    lit_rows = np.flatnonzero(phi[:, 0] > 0)
+    np.testing.assert_array_equal(lit_rows, [2, 3, 4, 5, 10, 11, 12, 13])
+
+
+def test_region_offset_only_moves_the_image():
+    at_origin = Geometry((0, 0, 20, 10), ((0.0, 2.0), (0.0, 8.0)), 10.0)
+    offset = Geometry((7, 3, 27, 13), ((7.0, 5.0), (7.0, 11.0)), 10.0)
+    np.testing.assert_allclose(beam_fluence(offset, 0.3), beam_fluence(at_origin, 0.3), rtol=1e-12)

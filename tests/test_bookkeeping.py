@@ -1,0 +1,78 @@
+"""Conservation, positivity, scaling and symmetry of the bounce images."""
+
+import numpy as np
+import pytest
+
+from scatterscope import Geometry, Medium, PlanePhase, render_bounces, render_mc
+
+
+@pytest.mark.parametrize("g", [0.0, 0.5])
+def test_one_bounce_keeps_at_most_albedo_times_share(g):
+    # Every scattering sends albedo * share of the light on in the plane; walls only take more.
+    geo = Geometry((0, 0, 80, 80), ((0.0, 30.0), (0.0, 50.0)), 0.0)
+    m = Medium(0.6, 0.9, g)
+    sums = render_bounces(m, geo, bounces=6).images(m.sigma_s).sum(axis=(1, 2))
+    kept = sums[1:] / sums[:-1]
+    bound = m.albedo * PlanePhase(g).share
+    if g == 0.0:
+        assert bound == pytest.approx(m.albedo / 2)
+    assert (kept <= bound * (1 + 1e-6)).all()
+    assert kept[-1] > 0.9 * bound  # a dense medium in a large tank loses little to the walls
+
+
+def test_images_are_non_negative_and_converge(tank):
+    # g = 0.3: in-plane share 0.53 < 1 (for g >~ 0.6 the paper's share exceeds 1, docs/model.md)
+    b = render_bounces(Medium(0.1, 1.0, 0.3), tank, bounces=8)
+    images = b.images(0.1)
+    assert (images >= 0).all()
+    sums = images.sum(axis=(1, 2))
+    assert (np.diff(sums) < 0).all()
+
+
+def test_bounce_k_scales_as_sigma_s_to_the_k(tank):
+    # The MC's paths do not depend on the albedo, only its weights: same seed, exact ratio.
+    lo = render_mc(Medium(0.25, 0.4, 0.3), tank, bounces=4, photons=50_000, seed=3)
+    hi = render_mc(Medium(0.25, 0.8, 0.3), tank, bounces=4, photons=50_000, seed=3)
+    for k in range(4):
+        np.testing.assert_allclose(hi.images[k], lo.images[k] * 2.0 ** (k + 1), rtol=1e-10)
+    b = render_bounces(0.25, tank, g=0.3, bounces=4)
+    for k in range(4):
+        np.testing.assert_allclose(b.images(0.2)[k], b.unit_images[k] * 0.2 ** (k + 1))
+    np.testing.assert_allclose(b.total(0.2), b.images(0.2).sum(axis=0))
+
+
+def test_mirror_symmetric_setup_gives_mirror_symmetric_images(tank):
+    images = render_bounces(Medium(0.2, 0.8, 0.5), tank, bounces=4).images(0.16)
+    np.testing.assert_allclose(images, images[:, ::-1, :], rtol=1e-6, atol=1e-12)
+
+
+def test_mirrored_slant_gives_mirrored_images():
+    up = Geometry((0, 0, 60, 60), ((0.0, 10.0), (0.0, 30.0)), 25.0)
+    down = Geometry((0, 0, 60, 60), ((0.0, 30.0), (0.0, 50.0)), -25.0)
+    m = Medium(0.2, 0.8, 0.5)
+    a = render_bounces(m, up, bounces=3).images(0.16)
+    b = render_bounces(m, down, bounces=3).images(0.16)
+    np.testing.assert_allclose(a, b[:, ::-1, :], rtol=1e-5, atol=1e-12)
+
+
+def test_lightfields_are_consistent_with_the_images(tank):
+    b = render_bounces(Medium(0.25, 0.8, 0.4), tank, bounces=3, lightfields=True)
+    d = 2 * np.pi / b.angles.size
+    fields = b.lightfields(0.2)
+    images = b.images(0.2)
+    for k in range(1, 3):
+        np.testing.assert_allclose(images[k], 0.2 * b.phase.camera * d * fields[k - 1].sum(axis=0), rtol=1e-5)
+    # bounce 1 travels mostly along the beam for g = 0.4
+    per_angle = fields[0].sum(axis=(1, 2))
+    assert np.argmax(per_angle) == 0
+
+
+def test_solver_refuses_bad_arguments(tank):
+    with pytest.raises(ValueError, match="bounces"):
+        render_bounces(0.2, tank, bounces=0)
+    with pytest.raises(ValueError, match="sigma_t"):
+        render_bounces(-0.2, tank)
+    with pytest.raises(ValueError, match="n_angles"):
+        render_bounces(0.2, tank, n_angles=4)
+    with pytest.raises(ValueError, match="estimator"):
+        render_mc(Medium(0.2, 0.5), tank, estimator="bogus")

@@ -1,0 +1,79 @@
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from scatterscope import PlanePhase, flatland_hg, henyey_greenstein, inplane_share
+
+GS = [-0.7, -0.2, 0.0, 0.3, 0.6, 0.8, 0.95]
+
+
+@pytest.mark.parametrize("g", GS)
+def test_inplane_share_closed_form_matches_quadrature(g):
+    numeric = quad(lambda t: henyey_greenstein(np.cos(t), g), -np.pi, np.pi, points=[0.0], limit=200)[0]
+    assert inplane_share(g) == pytest.approx(numeric, rel=1e-10)
+
+
+def test_isotropic_share_is_one_half():
+    assert inplane_share(0.0) == pytest.approx(0.5, rel=1e-14)
+
+
+def test_hg_is_normalised_over_the_sphere_with_mean_cosine_g():
+    for g in GS:
+        norm = quad(lambda c: 2 * np.pi * henyey_greenstein(c, g), -1, 1, points=[1.0], limit=200)[0]
+        mean = quad(lambda c: 2 * np.pi * c * henyey_greenstein(c, g), -1, 1, points=[1.0], limit=200)[0]
+        assert norm == pytest.approx(1.0, rel=1e-8)
+        assert mean == pytest.approx(g, abs=1e-8)
+
+
+@pytest.mark.parametrize("g", GS)
+def test_flatland_is_wrapped_cauchy(g):
+    t = np.linspace(-np.pi, np.pi, 200001)
+    p = flatland_hg(np.cos(t), g)
+    assert np.trapezoid(p, t) == pytest.approx(1.0, rel=1e-6)
+    assert np.trapezoid(p * np.cos(t), t) == pytest.approx(g, abs=1e-6)
+    for n in range(1, 5):
+        assert np.trapezoid(p * np.cos(n * t), t) == pytest.approx(g**n, abs=1e-6)
+
+
+@pytest.mark.parametrize("variant", ["paper", "flatland"])
+@pytest.mark.parametrize("g", [0.0, 0.4, 0.8])
+def test_discrete_kernels_conserve_the_inplane_share(variant, g):
+    ph = PlanePhase(g, variant)
+    for n in (16, 64, 90):
+        d = 2 * np.pi / n
+        assert ph.bin_kernel(n).sum() * d == pytest.approx(ph.share, rel=1e-12)
+        assert ph.beam_kernel(n).sum() * d == pytest.approx(ph.share, rel=1e-12)
+        assert (ph.bin_kernel(n) > 0).all()
+    # the kernels are averages of p: close to p at the bin centres for a smooth p
+    if g == 0.0:
+        np.testing.assert_allclose(ph.bin_kernel(64), ph.p(0.0), rtol=1e-12)
+
+
+@pytest.mark.parametrize("variant", ["paper", "flatland"])
+def test_sampling_table_reproduces_the_density(variant):
+    ph = PlanePhase(0.6, variant)
+    theta, cdf = ph.sampling_table
+    rng = np.random.default_rng(4)
+    samples = np.interp(rng.random(400_000), cdf, theta)
+    edges = np.linspace(-np.pi, np.pi, 61)
+    counts, _ = np.histogram(samples, edges)
+    expect = np.array([quad(lambda t: ph.p(t), a, b)[0] for a, b in zip(edges[:-1], edges[1:])]) / ph.share
+    expect *= samples.size
+    chi2 = ((counts - expect) ** 2 / expect).sum()
+    assert chi2 < 60 + 4 * np.sqrt(2 * 60)  # 59 degrees of freedom, ~4 sigma
+
+
+def test_camera_factor_is_hg_at_ninety_degrees():
+    assert PlanePhase(0.3).camera == pytest.approx(0.91 / (4 * np.pi * 1.09**1.5))
+    assert PlanePhase(0.3, "flatland").camera == PlanePhase(0.3).camera
+
+
+@pytest.mark.parametrize("bad", [1.0, -1.0, 1.5, float("nan")])
+def test_bad_g_is_refused(bad):
+    with pytest.raises(ValueError, match="g must lie in"):
+        PlanePhase(bad)
+
+
+def test_unknown_variant_is_refused():
+    with pytest.raises(ValueError, match="variant"):
+        PlanePhase(0.1, "sphere")

@@ -1,0 +1,58 @@
+"""The deterministic solver against the independent Monte Carlo of the same model."""
+
+import numpy as np
+import pytest
+
+from scatterscope import Geometry, Medium, render_bounces, render_mc
+
+PHOTONS = 2_000_000  # MC noise 0.6-1.4 % relative L2 on I_1..I_4 here
+
+
+def rel_l2(a, b):
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+
+
+@pytest.mark.parametrize("direction", [0.0, 20.0])
+@pytest.mark.parametrize("g", [0.0, 0.4, 0.8])
+@pytest.mark.parametrize("sigma_t", [0.1, 0.25])
+def test_solver_matches_monte_carlo(sigma_t, g, direction):
+    geo = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), direction)
+    m = Medium(sigma_t, 0.8, g)
+    solver = render_bounces(m, geo, bounces=4).images(m.sigma_s)
+    mc = render_mc(m, geo, bounces=4, photons=PHOTONS, seed=11)
+    noise = mc.noise()
+    assert (noise < 0.015).all(), noise  # MC noise well under the 3 % tolerance
+    errors = [rel_l2(solver[k], mc.images[k]) for k in range(4)]
+    # measured 0.5-1.4 %, at the level of the MC noise (model error <= 0.8 % with 3e7 photons)
+    assert max(errors) < 0.03, errors
+
+
+def test_flatland_variant_matches_its_monte_carlo(tank):
+    m = Medium(0.2, 0.9, 0.6)
+    solver = render_bounces(m, tank, bounces=3, phase="flatland").images(m.sigma_s)
+    mc = render_mc(m, tank, bounces=3, photons=PHOTONS, seed=5, phase="flatland")
+    for k in range(3):
+        assert rel_l2(solver[k], mc.images[k]) < 0.03
+    paper = render_bounces(m, tank, bounces=3).images(m.sigma_s)
+    np.testing.assert_allclose(paper[0], solver[0])  # same camera factor, same I_1
+    assert solver[1].sum() > 1.05 * paper[1].sum()  # share 1 > share(0.6) of the paper
+
+
+def test_collision_and_track_estimators_agree(tank):
+    m = Medium(0.25, 0.8, 0.4)
+    track = render_mc(m, tank, bounces=3, photons=1_000_000, seed=2)
+    coll = render_mc(m, tank, bounces=3, photons=1_000_000, seed=3, estimator="collision")
+    for k in range(3):
+        sums = track.images[k].sum(), coll.images[k].sum()
+        sigma = np.hypot(np.sqrt((track.stderr[k] ** 2).sum()), np.sqrt((coll.stderr[k] ** 2).sum()))
+        assert abs(sums[0] - sums[1]) < 5 * sigma
+    assert (track.noise() < coll.noise()).all()
+
+
+def test_monte_carlo_is_reproducible_and_seeded(tank):
+    m = Medium(0.25, 0.8, 0.4)
+    a = render_mc(m, tank, bounces=2, photons=20_000, seed=7)
+    b = render_mc(m, tank, bounces=2, photons=20_000, seed=7)
+    c = render_mc(m, tank, bounces=2, photons=20_000, seed=8)
+    np.testing.assert_array_equal(a.images, b.images)
+    assert not np.array_equal(a.images, c.images)
