@@ -55,10 +55,16 @@ def _lit(u, code, width, shift):
     return 0.5 * (1.0 + math.cos(math.pi * phase / width))
 
 
+def _guide_table(cdf, size=16384):
+    """``guide[i]``: the last CDF node at or below ``i / size``, so a lookup walks a step or two."""
+    return np.clip(np.searchsorted(cdf, np.arange(size) / size, side="right") - 1, 0, cdf.size - 2)
+
+
 @njit(cache=True)
-def _sample_offset(xi, theta_tab, cdf_tab):
-    k = np.searchsorted(cdf_tab, xi, side="right") - 1
-    k = min(max(k, 0), cdf_tab.shape[0] - 2)
+def _sample_offset(xi, theta_tab, cdf_tab, guide):
+    k = guide[int(xi * guide.shape[0])]
+    while k < cdf_tab.shape[0] - 2 and cdf_tab[k + 1] <= xi:
+        k += 1
     span = cdf_tab[k + 1] - cdf_tab[k]
     frac = (xi - cdf_tab[k]) / span if span > 0.0 else 0.5
     return theta_tab[k] + frac * (theta_tab[k + 1] - theta_tab[k])
@@ -66,7 +72,7 @@ def _sample_offset(xi, theta_tab, cdf_tab):
 
 @njit(parallel=True, cache=True)
 def _trace(out, counts, seeds, n_photons, entry, theta0, w0, sigma_t, albedo, camera, share,
-           pattern, theta_tab, cdf_tab, track):
+           pattern, theta_tab, cdf_tab, guide, track):
     n_batches, n_bounces, ny, nx = out.shape
     ex, ey, tx, ty, length = entry
     code, width, shift = pattern
@@ -103,7 +109,7 @@ def _trace(out, counts, seeds, n_photons, entry, theta0, w0, sigma_t, albedo, ca
                     iy = min(max(int(math.floor(y)), 0), ny - 1)
                     img[k, iy, ix] += w * albedo * camera
                 w *= albedo * share
-                theta += _sample_offset(_uniform(state), theta_tab, cdf_tab)
+                theta += _sample_offset(_uniform(state), theta_tab, cdf_tab, guide)
                 wx, wy = math.cos(theta), math.sin(theta)
         counts[b] = collisions
 
@@ -178,7 +184,7 @@ def render_mc(medium, geometry, *, bounces=8, pattern=None, phase="paper", photo
     _trace(out, counts, seeds, per_batch, (ex, ey, tx, ty, geometry.entry_length),
            math.radians(geometry.direction_deg), geometry.beam_width / per_batch,
            medium.sigma_t, medium.albedo, ph.camera, ph.share,
-           (float(code[0]), float(code[1]), float(code[2])), theta_tab, cdf_tab, estimator == "track")
+           (float(code[0]), float(code[1]), float(code[2])), theta_tab, cdf_tab, _guide_table(cdf_tab), estimator == "track")
     seconds = time.perf_counter() - start
     stderr = out.std(axis=0, ddof=1) / math.sqrt(out.shape[0])
     return MCResult(out.mean(axis=0), stderr, per_batch * int(batches), int(counts.sum()), seconds)
