@@ -62,6 +62,7 @@ def test_lightfields_are_consistent_with_the_images(tank):
     images = b.images(0.2)
     for k in range(1, 3):
         np.testing.assert_allclose(images[k], 0.2 * b.phase.camera * d * fields[k - 1].sum(axis=0), rtol=1e-5)
+    np.testing.assert_allclose(b.total_lightfield(0.2), fields.sum(axis=0), rtol=1e-5)
     # bounce 1 travels mostly along the beam for g = 0.4
     per_angle = fields[0].sum(axis=(1, 2))
     assert np.argmax(per_angle) == 0

@@ -70,6 +70,17 @@ class Bounces:
         """Sum of the bounce images, the image of Eq. (6) truncated at K bounces."""
         return np.tensordot(self._weights(sigma_s), self.unit_images, axes=1)
 
+    def total_lightfield(self, sigma_s):
+        """The complete light field of Eq. (11), truncated at K bounces.
+
+        ``sum_k sigma_s^k L_k`` with ``L_k`` rendered at ``sigma_s = 1``; the
+        paper writes ``sigma_s^(k-1)`` because its common scale ``c`` takes one
+        factor of ``sigma_s``.
+        """
+        if self.unit_lightfields is None:
+            raise ValueError("light fields were not kept: render with lightfields=True")
+        return np.tensordot(self._weights(sigma_s), self.unit_lightfields, axes=1)
+
 
 def _refined(geometry, factor):
     """The geometry on a grid ``factor`` times finer, region-local, lengths in fine pixels."""
