@@ -129,6 +129,21 @@ def test_unreadable_geometry_names_file_and_key(tmp_path, capsys, edit, key):
     assert "Traceback" not in err and not (tmp_path / "o").exists()
 
 
+def test_unreadable_first_image_is_refused(tmp_path, capsys):
+    cap = make_capture(tmp_path)
+    (cap / "a.tiff").write_bytes(b"not a tiff at all")
+    code, _, err = run(capsys, "render", cap, "--sigma-t", 0.5, "--albedo", 0.8, "--g", 0.3, "--out", tmp_path / "o")
+    assert code == 2 and "a.tiff" in err and "patterns.images" in err
+
+
+def test_render_takes_the_frame_shape_from_the_first_image(tmp_path, capsys):
+    cap = make_capture(tmp_path)
+    tifffile.imwrite(cap / "a.tiff", np.zeros((40, 50), np.uint16))
+    code, _, _ = run(capsys, "render", cap, "--sigma-t", 0.5, "--albedo", 0.8, "--g", 0.3, "--bounces", 1,
+                     "--out", tmp_path / "o")
+    assert code == 0 and tifffile.imread(tmp_path / "o" / "bounce_1.tiff").shape == (40, 50)
+
+
 def test_missing_capture_toml(tmp_path, capsys):
     code, _, err = run(capsys, "render", tmp_path, "--sigma-t", 0.5, "--albedo", 0.8, "--g", 0.3)
     assert code == 2 and "missing capture.toml" in err

@@ -160,5 +160,8 @@ def _image_shape(folder, data):
         return None
     import tifffile
 
-    with tifffile.TiffFile(path) as tif:
-        return tuple(tif.pages[0].shape[:2])
+    try:
+        with tifffile.TiffFile(path) as tif:
+            return tuple(tif.pages[0].shape[:2])
+    except (OSError, ValueError, IndexError, tifffile.TiffFileError) as exc:
+        raise CaptureError(f"{path}: patterns.images: unreadable TIFF: {exc}") from None
