@@ -14,7 +14,8 @@ import numpy as np
 from . import __version__
 from .capture import CaptureError, read_capture_toml
 from .medium import Medium
-from .store import OutputExistsError, output_folder, write_lightfield, write_tiff
+from .patterns import PatternSet
+from .store import OutputExistsError, output_folder, write_lightfield, write_png, write_tiff, write_toml
 from .transport import render_bounces, render_mc
 
 EXAMPLE = "milk"
@@ -33,6 +34,16 @@ def _positive_int(text):
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
     return value
+
+
+def _size(text):
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 1280x720, got {text!r}") from None
+    if w < 1 or h < 1:
+        raise argparse.ArgumentTypeError(f"sizes must be positive, got {text!r}")
+    return w, h
 
 
 def _float(text):
@@ -59,6 +70,15 @@ def _parser():
     r.add_argument("--seed", type=int, default=0, help="mc: random seed (default 0)")
     r.add_argument("--out", type=Path, help="output folder (default: render-<capture name>)")
     r.add_argument("--force", action="store_true", help="replace an existing output folder")
+
+    pt = sub.add_parser("patterns", help="write the projector's shifted stripe (or sine) patterns as 8-bit PNG")
+    pt.add_argument("--width", type=_positive_int, required=True, help="lit stripe width W in projector pixels (period 2W)")
+    pt.add_argument("--shifts", type=_positive_int, required=True, help="number of shifted images over one period")
+    pt.add_argument("--size", type=_size, default=(1280, 720), help="projector resolution WIDTHxHEIGHT (default 1280x720)")
+    pt.add_argument("--orientation", choices=("vertical", "horizontal"), default="vertical")
+    pt.add_argument("--kind", choices=("stripes", "sine"), default="stripes")
+    pt.add_argument("--out", type=Path, required=True, help="output folder")
+    pt.add_argument("--force", action="store_true", help="replace an existing output folder")
 
     d = sub.add_parser("demo", help="render the built-in example and check the solver against the Monte Carlo")
     d.add_argument("--out", type=Path, default=Path("demo-out"), help="output folder (default demo-out)")
@@ -123,6 +143,22 @@ def cmd_render(args):
     print(f"rendered {args.bounces} bounces ({args.method}, {summary['seconds']} s) into {out}\nbounce sums: {sums}")
 
 
+def cmd_patterns(args):
+    try:
+        ps = PatternSet(args.width, args.shifts, args.size, args.orientation, args.kind)
+    except ValueError as exc:
+        raise UsageError(f"patterns: {exc}") from None
+    with output_folder(args.out, force=args.force) as tmp:
+        for k, name in enumerate(ps.names()):
+            write_png(tmp / name, ps.image(k))
+        w, h = ps.size
+        write_png(tmp / "white.png", np.full((h, w), 255, np.uint8))
+        write_png(tmp / "black.png", np.zeros((h, w), np.uint8))
+        write_toml(tmp / "patterns.toml", ps.manifest())
+    print(f"wrote {ps.shifts} {ps.kind} patterns (width {ps.width} px, period {ps.period} px, step {ps.step:g} px), "
+          f"white.png, black.png and patterns.toml to {args.out}")
+
+
 def cmd_demo(args):
     with resources.as_file(resources.files("scatterscope") / "examples" / EXAMPLE) as folder:
         info = read_capture_toml(folder)
@@ -145,7 +181,7 @@ def cmd_demo(args):
 def main(argv=None):
     args = _parser().parse_args(argv)
     try:
-        {"render": cmd_render, "demo": cmd_demo}[args.command](args)
+        {"render": cmd_render, "patterns": cmd_patterns, "demo": cmd_demo}[args.command](args)
     except (UsageError, CaptureError, OutputExistsError) as exc:
         print(f"scatterscope: error: {exc}", file=sys.stderr)
         return 2

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import tempfile
 from contextlib import contextmanager
@@ -9,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["OutputExistsError", "output_folder", "write_tiff", "write_lightfield"]
+__all__ = ["OutputExistsError", "output_folder", "write_tiff", "write_png", "write_toml", "write_lightfield"]
 
 
 class OutputExistsError(FileExistsError):
@@ -48,6 +49,29 @@ def write_tiff(path, image):
     import tifffile
 
     tifffile.imwrite(path, np.asarray(image, dtype=np.float32), photometric="minisblack")
+
+
+def write_png(path, image):
+    """Write an 8- or 16-bit PNG exactly as given (no gamma, no resampling)."""
+    import imageio.v3 as iio
+
+    iio.imwrite(path, np.ascontiguousarray(image))
+
+
+def _toml_value(value):
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+
+
+def write_toml(path, mapping):
+    """Write a flat mapping of numbers, strings and lists of them as TOML."""
+    lines = [f"{key} = {_toml_value(value)}" for key, value in mapping.items()]
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
 def write_lightfield(path, bounces, sigma_s, *, unit_scale=1.0, attrs=None):
