@@ -170,7 +170,7 @@ def cmd_demo(args):
         summary, images = _render(info, medium, ns, tmp)
         mc = render_mc(medium, info.geometry, bounces=6, photons=2_000_000, seed=1)
     total = images.sum()
-    print(f"solver: {summary['seconds']} s for 6 bounces; Monte Carlo check: {mc.seconds:.1f} s, {mc.photons:.0e} photons")
+    print(f"solver: {summary['seconds']} s for 6 bounces (a fresh install compiles first); Monte Carlo check: {mc.seconds:.1f} s, {mc.photons:.0e} photons")
     print(" k   share of I   solver vs MC (rel. L2)   MC noise")
     for k in range(6):
         err = np.linalg.norm(images[k] - mc.images[k]) / np.linalg.norm(mc.images[k])
