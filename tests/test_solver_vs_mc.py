@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from scatterscope import Geometry, Medium, render_bounces, render_mc
+from scatterscope import Geometry, Medium, Pattern, render_bounces, render_mc
 
 PHOTONS = 2_000_000  # MC noise 0.6-1.4 % relative L2 on I_1..I_4 here
 
@@ -56,3 +56,15 @@ def test_monte_carlo_is_reproducible_and_seeded(tank):
     c = render_mc(m, tank, bounces=2, photons=20_000, seed=8)
     np.testing.assert_array_equal(a.images, b.images)
     assert not np.array_equal(a.images, c.images)
+
+
+@pytest.mark.parametrize("pattern", [Pattern(4, 2), Pattern(4, 1, "sine")])
+def test_patterned_beam_matches_monte_carlo(tank, pattern):
+    m = Medium(0.25, 0.8, 0.4)
+    solver = render_bounces(m, tank, bounces=2, pattern=pattern).images(m.sigma_s)
+    mc = render_mc(m, tank, bounces=2, photons=PHOTONS, seed=9, pattern=pattern)
+    for k in range(2):
+        assert rel_l2(solver[k], mc.images[k]) < 0.03
+    lit_rows = solver[0][:, 1] > 0.5 * solver[0][:, 1].max()
+    if pattern.kind == "stripes":
+        np.testing.assert_array_equal(np.flatnonzero(lit_rows)[:5], [12, 13, 14, 15, 20])

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .geometry import Pattern
+
 __all__ = ["PatternSet"]
 
 
@@ -66,10 +68,8 @@ class PatternSet:
     def profile(self, k):
         """Values in [0, 1] of image ``k`` along the axis across the stripes."""
         n = self.size[0] if self.orientation == "vertical" else self.size[1]
-        phase = np.mod(np.arange(n) - k * self.step, self.period)  # stripes start at pixel 0
-        if self.kind == "stripes":
-            return (phase < self.width).astype(float)
-        return 0.5 * (1.0 + np.cos(np.pi * phase / self.width))
+        # the same rule as the rays a capture's image lights; stripes start at pixel 0
+        return Pattern(self.width, k * self.step, self.kind).irradiance(np.arange(n))
 
     def image(self, k):
         """8-bit image ``k``, shape ``(height, width)``."""

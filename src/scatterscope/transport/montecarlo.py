@@ -47,6 +47,7 @@ def _uniform(state):
 
 @njit(cache=True)
 def _lit(u, code, width, shift):
+    """Compiled twin of ``Pattern.irradiance`` (code 0: all lit, 1 stripes, 2 sine)."""
     if code == 0:
         return 1.0
     phase = (u - shift) % (2.0 * width)
