@@ -16,6 +16,7 @@ import numpy as np
 
 from scatterscope import Geometry, Medium, PlanePhase, render_mc
 from scatterscope.transport import propagate
+from scatterscope.transport.solver import scatter_matrix
 
 REPEATS = 9
 
@@ -34,10 +35,8 @@ def bounce_case(n, n_angles, sigma_t=0.1, g=0.5):
     """One bounce on an n x n grid: propagate every bin, image, scatter (the solver's loop body)."""
     rng = np.random.default_rng(0)
     field = rng.random((n_angles, n, n), dtype=np.float32)
-    d = 2 * np.pi / n_angles
-    angles = d * np.arange(n_angles)
-    kernel = PlanePhase(g).bin_kernel(n_angles) * d
-    scatter = kernel[(np.arange(n_angles)[:, None] - np.arange(n_angles)) % n_angles].astype(np.float32)
+    angles = 2 * np.pi / n_angles * np.arange(n_angles)
+    scatter = scatter_matrix(PlanePhase(g), n_angles)
 
     def one_bounce():
         out = propagate(field, angles, sigma_t)

@@ -60,11 +60,14 @@ class Bounces:
         """Physical bounce images ``I_k`` for scattering coefficient ``sigma_s`` (1/px)."""
         return self.unit_images * self._weights(sigma_s)[:, None, None]
 
-    def lightfields(self, sigma_s):
-        """Physical bounce light fields ``L_k`` for ``sigma_s`` (1/px)."""
+    def _kept_fields(self):
         if self.unit_lightfields is None:
             raise ValueError("light fields were not kept: render with lightfields=True")
-        return self.unit_lightfields * self._weights(sigma_s)[:, None, None, None]
+        return self.unit_lightfields
+
+    def lightfields(self, sigma_s):
+        """Physical bounce light fields ``L_k`` for ``sigma_s`` (1/px)."""
+        return self._kept_fields() * self._weights(sigma_s)[:, None, None, None]
 
     def total(self, sigma_s):
         """Sum of the bounce images, the image of Eq. (6) truncated at K bounces."""
@@ -77,9 +80,14 @@ class Bounces:
         paper writes ``sigma_s^(k-1)`` because its common scale ``c`` takes one
         factor of ``sigma_s``.
         """
-        if self.unit_lightfields is None:
-            raise ValueError("light fields were not kept: render with lightfields=True")
-        return np.tensordot(self._weights(sigma_s), self.unit_lightfields, axes=1)
+        return np.tensordot(self._weights(sigma_s), self._kept_fields(), axes=1)
+
+
+def scatter_matrix(phase, n_angles):
+    """Circulant float32 matrix taking bin radiances to bin emissions (``sigma_s = 1``)."""
+    kernel = phase.bin_kernel(n_angles) * (2.0 * np.pi / n_angles)
+    offsets = (np.arange(n_angles)[:, None] - np.arange(n_angles)[None, :]) % n_angles
+    return kernel[offsets].astype(np.float32)
 
 
 def _refined(geometry, factor):
@@ -159,9 +167,7 @@ def _render_unit(sigma_t, geometry, ph, bounces, pattern, n_angles, lightfields)
     d = 2.0 * np.pi / n_angles
     angles = math.radians(geometry.direction_deg) + d * np.arange(n_angles)
     beam = beam_fluence(geometry, sigma_t, pattern=pattern)
-    kernel = ph.bin_kernel(n_angles) * d
-    offsets = (np.arange(n_angles)[:, None] - np.arange(n_angles)[None, :]) % n_angles
-    scatter = kernel[offsets].astype(np.float32)
+    scatter = scatter_matrix(ph, n_angles)
 
     images = np.empty((bounces,) + beam.shape)
     images[0] = ph.camera * beam
