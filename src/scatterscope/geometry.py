@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import special
 
 __all__ = ["Geometry", "Pattern"]
 
@@ -21,12 +22,15 @@ class Pattern:
 
     Ray ``u`` (distance along the entry segment from ``entry[0]``, px) gets
     irradiance ``(u - shift) mod 2w < w`` for ``"stripes"`` and
-    ``0.5 (1 + cos(2 pi (u - shift) / 2w))`` for ``"sine"``.
+    ``0.5 (1 + cos(2 pi (u - shift) / 2w))`` for ``"sine"``. A defocused
+    projector convolves this with a Gaussian of standard deviation ``blur``
+    (px along the entry); the sum over a period of shifts stays exact.
     """
 
     width: float
     shift: float = 0.0
     kind: str = "stripes"
+    blur: float = 0.0
 
     def __post_init__(self):
         if not (math.isfinite(self.width) and self.width > 0):
@@ -35,18 +39,35 @@ class Pattern:
             raise ValueError(f"pattern shift must be finite, got {self.shift!r}")
         if self.kind not in ("stripes", "sine"):
             raise ValueError(f"pattern kind must be 'stripes' or 'sine', got {self.kind!r}")
+        if not (math.isfinite(self.blur) and self.blur >= 0):
+            raise ValueError(f"pattern blur must be >= 0 px, got {self.blur!r}")
 
     @property
     def code(self):
         """Integer kind code for compiled kernels (1 stripes, 2 sine)."""
         return 1 if self.kind == "stripes" else 2
 
+    def scaled(self, factor):
+        """The same pattern with lengths in units ``factor`` times smaller (a finer grid)."""
+        return Pattern(self.width * factor, self.shift * factor, self.kind, self.blur * factor)
+
     def irradiance(self, u):
         """Irradiance in [0, 1] of the rays entering at ``u`` (px)."""
-        phase = np.mod(np.asarray(u, dtype=float) - self.shift, 2.0 * self.width)
-        if self.kind == "stripes":
-            return (phase < self.width).astype(float)
-        return 0.5 * (1.0 + np.cos(np.pi * phase / self.width))
+        w = self.width
+        phase = np.mod(np.asarray(u, dtype=float) - self.shift, 2.0 * w)
+        if self.kind == "sine":
+            # A Gaussian blur multiplies the one harmonic by its Fourier transform.
+            return 0.5 * (1.0 + math.exp(-0.5 * (math.pi * self.blur / w) ** 2) * np.cos(np.pi * phase / w))
+        if self.blur == 0.0:
+            return (phase < w).astype(float)
+        # Lit intervals [2wm, 2wm + w) near u, each convolved with the Gaussian.
+        reach = math.ceil(6.0 * self.blur / (2.0 * w)) + 1
+        z = np.sqrt(0.5) / self.blur
+        total = np.zeros_like(phase)
+        for m in range(-reach, reach + 1):
+            a = phase - 2.0 * w * m
+            total += 0.5 * (special.erf(z * a) - special.erf(z * (a - w)))
+        return total
 
 
 def _box_hits_segment(box, p, q):
@@ -143,6 +164,20 @@ class Geometry:
         (ax, ay), (bx, by) = self.entry
         n = self.entry_length
         return (ax - self.region[0], ay - self.region[1]), ((bx - ax) / n, (by - ay) / n)
+
+    def beam_mask(self):
+        """Pixels of the camera frame whose centre lies on the beam's rays inside the region, bool (rows, cols)."""
+        (ax, ay), _ = self.entry
+        (_, _), (tx, ty) = self.local_entry()
+        wx, wy = self.direction
+        cy, cx = np.mgrid[0:self.shape[0], 0:self.shape[1]] + 0.5
+        rx, ry = cx - ax, cy - ay
+        det = tx * wy - ty * wx
+        u = (rx * wy - ry * wx) / det
+        s = (tx * ry - ty * rx) / det
+        x0, y0, x1, y1 = self.region
+        inside = (cx > x0) & (cx < x1) & (cy > y0) & (cy < y1)
+        return inside & (u >= 0) & (u <= self.entry_length) & (s >= 0)
 
     def embed(self, image):
         """Place region-local images (last two axes ``(ny, nx)``) into the camera frame."""

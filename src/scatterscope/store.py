@@ -69,9 +69,15 @@ def _toml_value(value):
 
 
 def write_toml(path, mapping):
-    """Write a flat mapping of numbers, strings and lists of them as TOML."""
-    lines = [f"{key} = {_toml_value(value)}" for key, value in mapping.items()]
-    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    """Write numbers, strings, lists of them and one level of tables as TOML; ``None`` values are left out."""
+    def lines(items):
+        return [f"{k} = {_toml_value(v)}" for k, v in items if v is not None and not isinstance(v, dict)]
+
+    text = lines(mapping.items())
+    for name, table in mapping.items():
+        if isinstance(table, dict):
+            text += ["", f"[{name}]"] + lines(table.items())
+    Path(path).write_text("\n".join(text) + "\n", encoding="utf-8")
 
 
 def write_lightfield(path, bounces, sigma_s, *, unit_scale=1.0, attrs=None):

@@ -173,6 +173,8 @@ def render_mc(medium, geometry, *, bounces=8, pattern=None, phase="paper", photo
         raise ValueError(f"need batches >= 2 and photons >= batches, got {batches!r}, {photons!r}")
     if int(bounces) < 1:
         raise ValueError(f"bounces must be >= 1, got {bounces!r}")
+    if pattern is not None and pattern.blur:
+        raise ValueError("the Monte Carlo lights sharp patterns only; render a blurred pattern with the solver")
     ph = PlanePhase(medium.g, phase)
     theta_tab, cdf_tab = ph.sampling_table
     per_batch = int(photons) // int(batches)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import Geometry, Pattern
+from ..geometry import Geometry
 from ..phase import PlanePhase
 from .beam import beam_fluence
 from .sweep import propagate
@@ -105,7 +105,7 @@ def _bin(fine, factor):
 
 
 def render_bounces(sigma_t, geometry, *, g=0.0, bounces=8, pattern=None, phase="paper",
-                   n_angles=64, supersample=2, lightfields=False):
+                   n_angles=64, supersample=2, lightfields=False, tol=None):
     """Render the bounce images of the plane model (model.md) with ``sigma_s = 1``.
 
     Discretisation (``docs/model.md`` of the project): the beam ``L_0`` is
@@ -123,7 +123,7 @@ def render_bounces(sigma_t, geometry, *, g=0.0, bounces=8, pattern=None, phase="
     g : float
         HG mean cosine.
     bounces : int
-        Number of bounce images K.
+        Number of bounce images K (the most, with ``tol``).
     pattern : Pattern, optional
         Lit entry rays; all by default.
     phase : {"paper", "flatland"}
@@ -134,25 +134,33 @@ def render_bounces(sigma_t, geometry, *, g=0.0, bounces=8, pattern=None, phase="
         (``docs/model.md``).
     lightfields : bool
         Keep ``L_1..L_K`` (costs one more propagation and K light fields of memory).
+    tol : float, optional
+        With a ``Medium``: stop at the first bounce whose physical image
+        holds at most ``tol`` of the light of all bounces so far;
+        ``Bounces.n_bounces`` says where.
 
     Returns
     -------
     Bounces
     """
+    sigma_s = None
     if hasattr(sigma_t, "sigma_t"):
-        sigma_t, g = sigma_t.sigma_t, sigma_t.g
+        sigma_t, g, sigma_s = sigma_t.sigma_t, sigma_t.g, sigma_t.sigma_s
     if not (math.isfinite(sigma_t) and sigma_t > 0):
         raise ValueError(f"sigma_t must be > 0, got {sigma_t!r}")
     if int(bounces) < 1:
         raise ValueError(f"bounces must be >= 1, got {bounces!r}")
     if int(n_angles) < 8:
         raise ValueError(f"n_angles must be >= 8, got {n_angles!r}")
+    if tol is not None and not (0 < tol < 1 and sigma_s):
+        raise ValueError(f"tol needs a Medium with sigma_s > 0 and 0 < tol < 1, got tol={tol!r}")
     if int(supersample) < 1:
         raise ValueError(f"supersample must be >= 1, got {supersample!r}")
     bounces, n_angles, s = int(bounces), int(n_angles), int(supersample)
     fine = _render_unit(sigma_t / s, _refined(geometry, s), PlanePhase(g, phase), bounces,
-                        None if pattern is None else Pattern(pattern.width * s, pattern.shift * s, pattern.kind),
-                        n_angles, lightfields)
+                        None if pattern is None else pattern.scaled(s),
+                        n_angles, lightfields, None if tol is None else (tol, sigma_s / s))
+    bounces = fine.n_bounces
     # Fine units: lengths and the beam's irradiance per width are s times larger (docs/model.md).
     k = np.arange(1, bounces + 1, dtype=float)
     images = _bin(fine.unit_images, s) * s ** -(k + 1)[:, None, None]
@@ -162,8 +170,8 @@ def render_bounces(sigma_t, geometry, *, g=0.0, bounces=8, pattern=None, phase="
     return Bounces(float(sigma_t), fine.phase, geometry, fine.angles, images, fields, _bin(fine.beam, s) / s**2)
 
 
-def _render_unit(sigma_t, geometry, ph, bounces, pattern, n_angles, lightfields):
-    """The recursion on the solver's own grid (one pixel = one cell)."""
+def _render_unit(sigma_t, geometry, ph, bounces, pattern, n_angles, lightfields, stop):
+    """The recursion on the solver's own grid (one pixel = one cell); ``stop`` is ``(tol, sigma_s)`` or None."""
     d = 2.0 * np.pi / n_angles
     angles = math.radians(geometry.direction_deg) + d * np.arange(n_angles)
     beam = beam_fluence(geometry, sigma_t, pattern=pattern)
@@ -173,13 +181,23 @@ def _render_unit(sigma_t, geometry, ph, bounces, pattern, n_angles, lightfields)
     images[0] = ph.camera * beam
     fields = np.empty((bounces, n_angles) + beam.shape, np.float32) if lightfields else None
     emission = (ph.beam_kernel(n_angles)[:, None, None] * beam[None]).astype(np.float32)
-    sweeps = bounces if lightfields else bounces - 1
-    for k in range(1, sweeps + 1):
+    count, light = bounces, images[0].sum()
+    for k in range(1, bounces + 1):
+        if k == count and not lightfields:
+            break
         field = propagate(emission, angles, sigma_t)
         if lightfields:
             fields[k - 1] = field
-        if k < bounces:
-            images[k] = ph.camera * d * field.sum(axis=0, dtype=np.float64)
-            if k < sweeps:
-                emission = (scatter @ field.reshape(n_angles, -1)).reshape(field.shape)
+        if k == count:
+            break
+        images[k] = ph.camera * d * field.sum(axis=0, dtype=np.float64)
+        if stop is not None:
+            share = images[k].sum() * stop[1] ** k
+            light += share
+            if share <= stop[0] * light:
+                count = k + 1
+        if lightfields or k + 1 < count:
+            emission = (scatter @ field.reshape(n_angles, -1)).reshape(field.shape)
+    images = images[:count]
+    fields = None if fields is None else fields[:count]
     return Bounces(float(sigma_t), ph, geometry, angles, images, fields, beam)

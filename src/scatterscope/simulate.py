@@ -1,0 +1,200 @@
+"""The virtual lab: captures simulated with the forward model and a realistic rig.
+
+The forward model is linear in the projected pattern, so each pattern image
+is a render of the plane model lit by that pattern; the projector's black
+level mixes in the full-illumination render. The rig then adds what a real
+projector and camera do, each effect switchable (``Rig``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .geometry import Geometry, Pattern
+from .transport import render_bounces
+
+__all__ = ["Rig", "Simulation", "simulate", "default_geometry"]
+
+
+@dataclass(frozen=True)
+class Rig:
+    """What a projector-camera rig adds to the modelled light.
+
+    Attributes
+    ----------
+    projector_black : float
+        Light in the black stripes, as a fraction of white (``light.black_level``).
+    blur_px : float
+        Projector defocus: Gaussian standard deviation across the stripes, px along the entry.
+    peak : float
+        The brightest pixel of the full-illumination image as a fraction of
+        the camera's range; it sets the overall scale, unknown to an
+        analysis. Above 1 the camera saturates.
+    bits : {8, 16, 32}
+        Integer TIFFs of 8 or 16 bits (quantised, clipped), or float32 (neither).
+    full_well : float
+        Electrons at the camera's full range; sets the gain (DN per electron).
+    shot_noise : bool
+        Poisson noise on the electrons.
+    read_noise : float
+        Gaussian read noise, electrons rms.
+    camera_black : float
+        Raw value of a black pixel (DN; ``camera.black_level``).
+    seed : int
+    """
+
+    projector_black: float = 0.01
+    blur_px: float = 0.5
+    peak: float = 0.8
+    bits: int = 16
+    full_well: float = 20000.0
+    shot_noise: bool = True
+    read_noise: float = 5.0
+    camera_black: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self):
+        checks = {
+            "projector_black": 0 <= self.projector_black < 1,
+            "blur_px": self.blur_px >= 0,
+            "peak": self.peak > 0,
+            "bits": self.bits in (8, 16, 32),
+            "full_well": self.full_well > 0,
+            "read_noise": self.read_noise >= 0,
+            "camera_black": 0 <= self.camera_black < self.range,
+        }
+        for name, ok in checks.items():
+            if not (ok and math.isfinite(float(getattr(self, name)))):
+                raise ValueError(f"rig {name} out of range: {getattr(self, name)!r}")
+
+    @property
+    def range(self):
+        """Largest raw value: ``2^bits - 1``, or 1.0 for float32."""
+        return 1.0 if self.bits == 32 else float(2**self.bits - 1)
+
+    @property
+    def dtype(self):
+        return {8: np.uint8, 16: np.uint16, 32: np.float32}[self.bits]
+
+    @property
+    def gain(self):
+        """DN per electron."""
+        return self.range / self.full_well
+
+    def noiseless(self):
+        """The same rig without shot and read noise."""
+        return replace(self, shot_noise=False, read_noise=0.0)
+
+    def expose(self, light, rng):
+        """Raw camera values for ``light`` already in DN above black (noise, offset, quantisation, clipping)."""
+        electrons = np.maximum(light, 0.0) / self.gain
+        if self.shot_noise:
+            electrons = rng.poisson(electrons).astype(float)
+        if self.read_noise:
+            electrons = electrons + rng.normal(0.0, self.read_noise, electrons.shape)
+        raw = self.camera_black + self.gain * electrons
+        if self.bits == 32:
+            return raw.astype(np.float32)
+        return np.clip(np.rint(raw), 0, self.range).astype(self.dtype)
+
+
+@dataclass(frozen=True, eq=False)
+class Simulation:
+    """A simulated capture and its truth (images in the camera frame).
+
+    Attributes
+    ----------
+    geometry : Geometry
+    patterns : list of Pattern
+        What each pattern image lit (blur included).
+    frames : list of ndarray
+        Raw pattern images, as the camera wrote them.
+    full : ndarray
+        Raw full-illumination image.
+    clean : ndarray of shape (N, rows, cols)
+        The pattern images in DN above black before noise, quantisation and clipping.
+    bounces : ndarray of shape (K, rows, cols)
+        True per-bounce images under full illumination, DN above black.
+    scale : float
+        DN per unit of the model's light (the capture's unknown scale).
+    """
+
+    geometry: Geometry
+    patterns: list
+    frames: list
+    full: np.ndarray
+    clean: np.ndarray
+    bounces: np.ndarray
+    scale: float
+
+    @property
+    def single(self):
+        return self.bounces[0]
+
+    @property
+    def multiple(self):
+        return self.bounces[1:].sum(axis=0)
+
+
+def default_geometry(size, direction_deg=0.0):
+    """A tank filling a ``(cols, rows)`` frame, lit through the wall the light comes from.
+
+    The entry covers the middle two thirds of that wall (for 80 x 60 and 0
+    degrees: rows 10 to 50 at x = 0, as in the Mitsuba captures).
+    """
+    w, h = size
+    a = (direction_deg + 180.0) % 360.0 - 180.0
+    if -45.0 <= a <= 45.0:
+        entry = ((0.0, round(h / 6)), (0.0, round(5 * h / 6)))
+    elif 45.0 < a <= 135.0:
+        entry = ((round(w / 6), 0.0), (round(5 * w / 6), 0.0))
+    elif -135.0 <= a < -45.0:
+        entry = ((round(w / 6), float(h)), (round(5 * w / 6), float(h)))
+    else:
+        entry = ((float(w), round(h / 6)), (float(w), round(5 * h / 6)))
+    return Geometry((0, 0, w, h), entry, direction_deg)
+
+
+def simulate(medium, geometry, *, width, shifts, kind="stripes", rig=Rig(), tol=1e-5, max_bounces=200,
+             n_angles=64, supersample=2):
+    """Simulate a capture of ``medium`` with the plane model (model.md) and ``rig``.
+
+    Parameters
+    ----------
+    medium : Medium
+        Coefficients in 1/px.
+    geometry : Geometry
+    width : float
+        Lit stripe width along the entry, px.
+    shifts : int
+        Pattern images over one period (``2 width / shifts`` apart).
+    kind : {"stripes", "sine"}
+    rig : Rig
+    tol : float
+        Bounces are rendered until one holds at most ``tol`` of the light.
+    max_bounces, n_angles, supersample
+        Passed to ``render_bounces``.
+
+    Returns
+    -------
+    Simulation
+    """
+    full = render_bounces(medium, geometry, bounces=max_bounces, tol=tol, n_angles=n_angles,
+                          supersample=supersample).images(medium.sigma_s)
+    count = full.shape[0]
+    step = 2.0 * width / shifts
+    patterns = [Pattern(width, k * step, kind, rig.blur_px) for k in range(shifts)]
+    lit = np.stack([render_bounces(medium, geometry, bounces=count, pattern=p, n_angles=n_angles,
+                                   supersample=supersample).total(medium.sigma_s) for p in patterns])
+    full_total = full.sum(axis=0)
+    b = rig.projector_black
+    light = (1.0 - b) * lit + b * full_total
+    scale = rig.peak * (rig.range - rig.camera_black) / max(full_total.max(), 1e-300)
+    rng = np.random.default_rng(rig.seed)
+    clean = geometry.embed(scale * light)
+    frames = [rig.expose(image, rng) for image in clean]
+    return Simulation(geometry, patterns, frames, rig.expose(geometry.embed(scale * full_total), rng),
+                      clean.astype(np.float32), geometry.embed(scale * full).astype(np.float32), scale)
