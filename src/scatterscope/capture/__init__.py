@@ -1,0 +1,292 @@
+"""Reading and writing capture folders (``capture-format.md``, version 1).
+
+``read_capture`` checks the whole description and every image header
+before any pixel is decoded; ``Capture.frames`` then decodes one image at a
+time, so per-pixel statistics stream in the memory of a few frames. Every
+refusal is a ``CaptureError`` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..geometry import Geometry, Pattern
+from ..store import write_toml
+from ._base import CaptureError, describe
+from ._images import decode, image_format, probe
+from ._toml import FORMAT, read_description
+
+__all__ = ["CaptureError", "Capture", "Extrema", "Survey", "read_capture", "survey", "write_capture"]
+
+
+@dataclass(frozen=True)
+class Extrema:
+    """Per-pixel statistics over the pattern images, streamed (arrays (rows, cols, channels)).
+
+    ``max``, ``min`` and ``sum`` are NaN where a pixel saturated in any image;
+    ``saturated`` says where.
+    """
+
+    max: np.ndarray
+    min: np.ndarray
+    sum: np.ndarray
+    saturated: np.ndarray
+    count: int
+
+
+@dataclass(frozen=True)
+class Survey:
+    """What a capture's images hold, per channel (arrays of length ``channels``).
+
+    Attributes
+    ----------
+    peak : ndarray
+        Largest raw value in any pattern image.
+    dark : ndarray of int
+        Pixels at or below the camera's black level in every pattern image.
+    saturated : ndarray of int
+        Pixels saturated in at least one pattern image.
+    beam_pixels : int
+        Pixels whose centre lies on the beam (``Geometry.beam_mask``).
+    contrast : ndarray
+        Median of ``(max - min) / (max + min)`` over the shifts, over the
+        bright part of the beam (pixels whose max is at least a tenth of
+        the beam's): 1 for perfectly separated stripes, 0 when washed out.
+    mean_over_full : ndarray or None
+        Median over the same pixels of the pattern images' mean divided by
+        the full image; ``(1 + b) / 2`` for a projector black level ``b``.
+    """
+
+    peak: np.ndarray
+    dark: np.ndarray
+    saturated: np.ndarray
+    beam_pixels: int
+    contrast: np.ndarray
+    mean_over_full: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class Capture:
+    """A capture folder: its description and lazy access to its images.
+
+    Attributes
+    ----------
+    folder : Path
+    geometry : Geometry
+        Region, entry and direction for the forward model (px).
+    pixel_size_mm : float or None
+        Side of one pixel on the medium plane; ``None``: coefficients are per pixel.
+    camera_black : float
+        Raw value of a black pixel, subtracted from every image.
+    saturation : float or None
+        Raw value at or above which a pixel is clipped (masked). Integer
+        images default to their largest value; float images to none.
+    projector_black : float
+        Light in the projector's black stripes, as a fraction of white.
+    height_mm, sheet_mm : float or None, (float, float) or None
+        Depth of the liquid and the lit band of heights (slab model only).
+    kind : {"stripes", "sine"}
+    width_px : float
+        Lit stripe width along the entry, px; the period is twice this.
+    images : tuple of Path
+        Pattern images in shift order.
+    full : Path or None
+        The all-lit image, if any.
+    shape : (rows, cols)
+    channels : int
+        1 (grey) or 3 (RGB).
+    dtype : numpy.dtype
+        Sample type on disk (uint8, uint16 or float32).
+    """
+
+    folder: Path
+    geometry: Geometry
+    pixel_size_mm: float | None
+    camera_black: float = 0.0
+    saturation: float | None = None
+    projector_black: float = 0.0
+    height_mm: float | None = None
+    sheet_mm: tuple | None = None
+    kind: str = "stripes"
+    width_px: float = 1.0
+    images: tuple = ()
+    full: Path | None = None
+    shape: tuple | None = None
+    channels: int = 1
+    dtype: np.dtype = field(default=np.dtype(np.float32))
+
+    @property
+    def unit(self):
+        """Unit of the coefficients the user gives and gets: ``1/mm`` or ``1/px``."""
+        return "1/px" if self.pixel_size_mm is None else "1/mm"
+
+    def to_px(self, coefficient):
+        """Convert a coefficient from the capture's unit to 1/px (model.md)."""
+        return coefficient if self.pixel_size_mm is None else coefficient * self.pixel_size_mm
+
+    @property
+    def shift_px(self):
+        """Shift between consecutive pattern images along the entry, px (``2 w / N``)."""
+        return 2.0 * self.width_px / len(self.images)
+
+    def patterns(self):
+        """The ``Pattern`` each image lit, in order (format: "Which rays each pattern image lights")."""
+        return [Pattern(self.width_px, k * self.shift_px, self.kind) for k in range(len(self.images))]
+
+    @property
+    def bit_depth(self):
+        return 8 * self.dtype.itemsize
+
+    def read(self, path):
+        """One image as float32 ``(rows, cols, channels)``: black level subtracted, saturated pixels NaN.
+
+        Returns
+        -------
+        image : ndarray
+        saturated : ndarray of bool
+        """
+        raw = decode(Path(path), self._key(path))
+        if raw.shape[:2] != self.shape or raw.dtype != self.dtype:
+            raise CaptureError(f"{path}: {self._key(path)}: is {describe(raw.shape, raw.dtype)}, "
+                               f"the first image is {describe(self.shape + (self.channels,), self.dtype)}")
+        if raw.dtype.kind == "f" and not np.all(np.isfinite(raw)):
+            raise CaptureError(f"{path}: {self._key(path)}: holds {np.count_nonzero(~np.isfinite(raw))} NaN or infinite values")
+        raw = raw.reshape(self.shape + (self.channels,))
+        saturated = raw >= self.saturation if self.saturation is not None else np.zeros(raw.shape, bool)
+        image = raw.astype(np.float32)
+        image -= np.float32(self.camera_black)
+        image[saturated] = np.nan
+        return image, saturated
+
+    def frames(self):
+        """Yield ``(path, image, saturated)`` for each pattern image, decoding one at a time."""
+        for path in self.images:
+            yield (path, *self.read(path))
+
+    def stack(self):
+        """All pattern images as one float32 array ``(N, rows, cols, channels)``, NaN where saturated."""
+        out = np.empty((len(self.images),) + self.shape + (self.channels,), np.float32)
+        for k, (_, image, _) in enumerate(self.frames()):
+            out[k] = image
+        return out
+
+    def full_image(self):
+        """The all-lit image like ``read``, or ``None`` without one."""
+        return None if self.full is None else self.read(self.full)[0]
+
+    def extrema(self):
+        """Per-pixel max, min and sum over the pattern images, streaming.
+
+        Peak memory: the decoded raw frame, its float32 copy, and the
+        accumulators (max, min in float32, sum in float64, mask): about
+        ``(raw + 4 + 4 + 4 + 8 + 1)`` bytes per sample (``docs/capture.md``).
+        """
+        hi = lo = total = sat = None
+        for _, image, saturated in self.frames():
+            if hi is None:
+                hi, lo, total, sat = image.copy(), image.copy(), image.astype(np.float64), saturated.copy()
+            else:
+                np.maximum(hi, image, out=hi)
+                np.minimum(lo, image, out=lo)
+                total += image
+                sat |= saturated
+        return Extrema(hi, lo, total, sat, len(self.images))
+
+    def description(self):
+        """The tables of ``capture.toml`` for this capture: ``write_capture`` writes, ``read_capture`` reads them."""
+        start, end = self.geometry.entry
+        return {
+            "camera": {"pixel_size_mm": self.pixel_size_mm, "black_level": self.camera_black,
+                       "saturation": self.saturation},
+            "medium": {"region": list(self.geometry.region), "height_mm": self.height_mm},
+            "light": {"entry": [list(start), list(end)], "direction_deg": self.geometry.direction_deg,
+                      "black_level": self.projector_black, "sheet_mm": None if self.sheet_mm is None else list(self.sheet_mm)},
+            "patterns": {"kind": self.kind, "width_px": self.width_px, "images": [self._name(p) for p in self.images],
+                         "full": None if self.full is None else self._name(self.full)},
+        }
+
+    def _name(self, path):
+        return Path(path).relative_to(self.folder).as_posix()
+
+    def _key(self, path):
+        return "patterns.full" if path == self.full else "patterns.images"
+
+
+def survey(capture):
+    """Check every image of ``capture`` and summarise it (``Survey``); streams one image at a time."""
+    ext = capture.extrema()
+    beam = capture.geometry.beam_mask()
+    hi, lo = ext.max[beam], ext.min[beam]
+    with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN channels give NaN, reported as such
+        bright = hi >= 0.1 * np.nanmax(hi, axis=0)
+        contrast = np.nanmedian(np.where(bright & (hi > 0), (hi - lo) / (hi + lo), np.nan), axis=0)
+        ratio = None
+        full = capture.full_image()
+        if full is not None:
+            mean = ext.sum[beam] / ext.count
+            ratio = np.nanmedian(np.where(bright & (full[beam] > 0), mean / full[beam], np.nan), axis=0)
+        peak = np.nanmax(ext.max, axis=(0, 1)) + capture.camera_black
+    return Survey(peak, np.sum(ext.max <= 0, axis=(0, 1)), ext.saturated.sum(axis=(0, 1)), int(beam.sum()),
+                  contrast, ratio)
+
+
+
+def read_capture(folder, *, images=True):
+    """Read and check a capture folder.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The capture folder (or its ``capture.toml``).
+    images : bool
+        Check every image file (existence, header, shape, type). With
+        ``False`` only ``capture.toml`` is checked, as a plan for a capture
+        not yet taken: the frame shape is the first image's if it exists
+        (header only), else the region's.
+
+    Returns
+    -------
+    Capture
+
+    Raises
+    ------
+    CaptureError
+        For anything ``capture-format.md`` says a reader must refuse. NaN or
+        infinite samples are found when an image is decoded (``Capture.read``).
+    """
+    folder = Path(folder)
+    path = folder if folder.suffix == ".toml" else folder / "capture.toml"
+    return Capture(**read_description(path, image_format if images else _first_header))
+
+
+def _first_header(files, full):
+    """The first image's header if it exists; the description alone otherwise."""
+    return probe(files[0], "patterns.images") if files[0].exists() else (None, np.dtype(np.float32))
+
+
+def write_capture(folder, capture, frames, full=None):
+    """Write ``capture`` into ``folder``: its ``capture.toml`` and its images as TIFF.
+
+    Parameters
+    ----------
+    folder : Path
+        An existing, empty folder (``store.output_folder`` makes it atomic);
+        image names are taken relative to ``capture.folder``.
+    capture : Capture
+    frames : sequence of ndarray
+        The pattern images (uint8, uint16 or float32), in order.
+    full : ndarray, optional
+        The all-lit image, written when ``capture.full`` names it.
+    """
+    import tifffile
+
+    folder = Path(folder)
+    named = list(zip(capture.images, frames)) + ([] if capture.full is None else [(capture.full, full)])
+    for path, image in named:
+        tifffile.imwrite(folder / capture._name(path), image, photometric="rgb" if image.ndim == 3 else "minisblack")
+    write_toml(folder / "capture.toml", {"format": FORMAT, **capture.description()})

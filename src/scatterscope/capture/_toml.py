@@ -1,0 +1,186 @@
+"""``capture.toml``: parsing and checking the description of a capture."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from ..geometry import Geometry
+from ._base import CaptureError
+
+FORMAT = "scatterscope-capture/1"
+_KEYS = {
+    None: {"format", "camera", "medium", "light", "patterns"},
+    "camera": {"pixel_size_mm", "black_level", "saturation"},
+    "medium": {"region", "height_mm"},
+    "light": {"entry", "direction_deg", "black_level", "sheet_mm"},
+    "patterns": {"kind", "width_px", "images", "full"},
+}
+
+def _number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+class _Reader:
+    """Typed access to the tables of one ``capture.toml``; failures name the file and key."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def fail(self, key, what):
+        raise CaptureError(f"{self.path}: {key}: {what}")
+
+    def table(self, data, name, required=True):
+        if name not in data:
+            if required:
+                self.fail(f"[{name}]", "missing table")
+            return {}
+        if not isinstance(data[name], dict):
+            self.fail(name, "must be a table")
+        return data[name]
+
+    def number(self, table, section, key, *, required=True, low=None, high=None, default=None):
+        """A finite number; ``low``/``high`` are ``(bound, inclusive)`` limits."""
+        full = f"{section}.{key}"
+        if key not in table:
+            if required:
+                self.fail(full, "missing required key")
+            return default
+        value = table[key]
+        if not _number(value):
+            self.fail(full, f"must be a finite number, got {value!r}")
+        if low is not None and not (value >= low[0] if low[1] else value > low[0]):
+            self.fail(full, f"must be {'>=' if low[1] else '>'} {low[0]:g}, got {value!r}")
+        if high is not None and not (value <= high[0] if high[1] else value < high[0]):
+            self.fail(full, f"must be {'<=' if high[1] else '<'} {high[0]:g}, got {value!r}")
+        return float(value)
+
+    def string(self, table, section, key, *, required=True):
+        full = f"{section}.{key}"
+        if key not in table:
+            if required:
+                self.fail(full, "missing required key")
+            return None
+        if not isinstance(table[key], str) or not table[key]:
+            self.fail(full, f"must be a non-empty string, got {table[key]!r}")
+        return table[key]
+
+    def image_path(self, folder, name, key):
+        path = folder / name
+        if Path(name).is_absolute() or not path.resolve().is_relative_to(folder.resolve()):
+            self.fail(key, f"image path {name!r} leaves the capture folder")
+        return path
+
+
+def _load(path):
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CaptureError(f"{path}: missing capture.toml") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CaptureError(f"{path}: unreadable: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CaptureError(f"{path}: not valid TOML: {exc}") from None
+
+
+def _check_keys(r, data):
+    for section, allowed in _KEYS.items():
+        table = data if section is None else data.get(section, {})
+        if isinstance(table, dict):
+            for key in table:
+                if key not in allowed:
+                    r.fail(key if section is None else f"{section}.{key}", "unknown key")
+    if data.get("format") != FORMAT:
+        r.fail("format", f"must be {FORMAT!r}, got {data.get('format')!r}")
+
+
+def _geometry(r, medium, light, shape):
+    region = medium.get("region")
+    if region is None:
+        r.fail("medium.region", "missing required key")
+    if not (isinstance(region, list) and len(region) == 4 and all(isinstance(v, int) and not isinstance(v, bool) for v in region)):
+        r.fail("medium.region", f"must be four integers [x0, y0, x1, y1], got {region!r}")
+    entry = light.get("entry")
+    if entry is None:
+        r.fail("light.entry", "missing required key")
+    if not (isinstance(entry, list) and len(entry) == 2
+            and all(isinstance(p, list) and len(p) == 2 and all(_number(c) for c in p) for p in entry)):
+        r.fail("light.entry", f"must be two [x, y] number pairs, got {entry!r}")
+    direction = r.number(light, "light", "direction_deg")
+    try:
+        return Geometry(tuple(region), tuple(tuple(p) for p in entry), direction, shape=shape)
+    except ValueError as exc:
+        key = "light.entry" if "entry" in str(exc) or "beam" in str(exc) else "medium.region"
+        r.fail(key, str(exc))
+
+
+def _slab(r, medium, light):
+    height = r.number(medium, "medium", "height_mm", required=False, low=(0.0, False))
+    sheet = light.get("sheet_mm")
+    if sheet is None:
+        return height, None
+    if height is None:
+        r.fail("light.sheet_mm", "needs medium.height_mm")
+    if not (isinstance(sheet, list) and len(sheet) == 2 and all(_number(v) for v in sheet)):
+        r.fail("light.sheet_mm", f"must be two heights [low, high] in mm, got {sheet!r}")
+    if not 0.0 <= sheet[0] < sheet[1] <= height:
+        r.fail("light.sheet_mm", f"must satisfy 0 <= low < high <= medium.height_mm = {height:g}, got {sheet!r}")
+    return height, (float(sheet[0]), float(sheet[1]))
+
+
+def _pattern_files(r, folder, patterns):
+    kind = r.string(patterns, "patterns", "kind", required=False) or "stripes"
+    if kind not in ("stripes", "sine"):
+        r.fail("patterns.kind", f"must be 'stripes' or 'sine', got {kind!r}")
+    width = r.number(patterns, "patterns", "width_px", low=(0.0, False))
+    names = patterns.get("images")
+    if names is None:
+        r.fail("patterns.images", "missing required key")
+    if not (isinstance(names, list) and all(isinstance(n, str) and n for n in names)):
+        r.fail("patterns.images", f"must be a list of file names, got {names!r}")
+    least = 3 if kind == "sine" else 2
+    if len(names) < least:
+        r.fail("patterns.images", f"{kind} need at least {least} images, got {len(names)}")
+    images = tuple(r.image_path(folder, n, "patterns.images") for n in names)
+    full = r.string(patterns, "patterns", "full", required=False)
+    return kind, width, images, None if full is None else r.image_path(folder, full, "patterns.full")
+
+
+def _camera(r, camera, dtype):
+    black = r.number(camera, "camera", "black_level", required=False, low=(0.0, True), default=0.0)
+    default = None if dtype.kind == "f" else float(np.iinfo(dtype).max)
+    saturation = r.number(camera, "camera", "saturation", required=False, default=default)
+    if saturation is not None and saturation <= black:
+        r.fail("camera.saturation", f"must be above camera.black_level = {black:g}, got {saturation:g}")
+    return black, saturation
+
+
+
+
+def read_description(path, image_format):
+    """Check ``capture.toml`` at ``path``; return the keyword arguments of ``Capture``.
+
+    ``image_format(files, full)`` gives ``(shape, dtype)`` of the images (or
+    ``(None, float32)`` when they are not checked); the frame shape bounds
+    the region, the sample type sets the default saturation.
+    """
+    folder = path.parent
+    r = _Reader(path)
+    data = _load(path)
+    _check_keys(r, data)
+    camera = r.table(data, "camera", required=False)
+    medium, light = r.table(data, "medium"), r.table(data, "light")
+    patterns = r.table(data, "patterns")
+    pixel = r.number(camera, "camera", "pixel_size_mm", required=False, low=(0.0, False))
+    projector_black = r.number(light, "light", "black_level", required=False, low=(0.0, True), high=(1.0, False), default=0.0)
+    height, sheet = _slab(r, medium, light)
+    kind, width, files, full = _pattern_files(r, folder, patterns)
+    shape, dtype = image_format(files, full)
+    black, saturation = _camera(r, camera, dtype)
+    geometry = _geometry(r, medium, light, None if shape is None else shape[:2])
+    return dict(folder=folder, geometry=geometry, pixel_size_mm=pixel, camera_black=black, saturation=saturation,
+                projector_black=projector_black, height_mm=height, sheet_mm=sheet, kind=kind, width_px=width,
+                images=files, full=full, shape=geometry.shape, channels=1 if shape is None else shape[2], dtype=dtype)

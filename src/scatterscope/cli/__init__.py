@@ -1,0 +1,152 @@
+"""The ``scatterscope`` command line: a thin layer over the library; errors are one line, exit code 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..capture import CaptureError, read_capture
+from ..patterns import PatternSet
+from ..store import OutputExistsError, output_folder, write_lightfield, write_png, write_tiff, write_toml
+from ..transport import render_bounces, render_mc
+from . import lab
+from ._args import UsageError, medium_args, medium_in_px, positive_int, size
+
+EXAMPLE = "milk"
+DEMO_MEDIUM = {"sigma_t": 0.5, "albedo": 0.8, "g": 0.3}
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="scatterscope", description="Bounce-by-bounce analysis of light scattering in translucent media.")
+    p.add_argument("--version", action="version", version=f"scatterscope {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("render", help="render per-bounce images and light fields of the plane model for a capture's geometry")
+    r.add_argument("capture", help="capture folder (with capture.toml)")
+    medium_args(r)
+    r.add_argument("--bounces", type=positive_int, default=8, help="number of bounce images K (default 8)")
+    r.add_argument("--method", choices=("solver", "mc"), default="solver", help="deterministic solver (default) or Monte Carlo")
+    r.add_argument("--phase", choices=("paper", "flatland"), default="paper", help="in-plane phase function (default: the paper's)")
+    r.add_argument("--angles", type=positive_int, default=64, help="solver: direction bins (default 64)")
+    r.add_argument("--supersample", type=positive_int, default=2, help="solver: grid cells per pixel side (default 2)")
+    r.add_argument("--photons", type=positive_int, default=4_000_000, help="mc: photons (default 4e6)")
+    r.add_argument("--seed", type=int, default=0, help="mc: random seed (default 0)")
+    r.add_argument("--out", type=Path, help="output folder (default: render-<capture name>)")
+    r.add_argument("--force", action="store_true", help="replace an existing output folder")
+
+    pt = sub.add_parser("patterns", help="write the projector's shifted stripe (or sine) patterns as 8-bit PNG")
+    pt.add_argument("--width", type=positive_int, required=True, help="lit stripe width W in projector pixels (period 2W)")
+    pt.add_argument("--shifts", type=positive_int, required=True, help="number of shifted images over one period")
+    pt.add_argument("--size", type=size, default=(1280, 720), help="projector resolution WIDTHxHEIGHT (default 1280x720)")
+    pt.add_argument("--orientation", choices=("vertical", "horizontal"), default="vertical")
+    pt.add_argument("--kind", choices=("stripes", "sine"), default="stripes")
+    pt.add_argument("--out", type=Path, required=True, help="output folder")
+    pt.add_argument("--force", action="store_true", help="replace an existing output folder")
+
+    lab.add_parsers(sub)
+
+    d = sub.add_parser("demo", help="render the built-in example and check the solver against the Monte Carlo")
+    d.add_argument("--out", type=Path, default=Path("demo-out"), help="output folder (default demo-out)")
+    d.add_argument("--force", action="store_true", help="replace an existing output folder")
+    return p
+
+
+def _render(info, medium, args, out):
+    """Render into the folder ``out``; returns a summary dict."""
+    geo = info.geometry
+    start = time.perf_counter()
+    if args.method == "solver":
+        b = render_bounces(medium, geo, bounces=args.bounces, phase=args.phase, n_angles=args.angles,
+                           supersample=args.supersample, lightfields=True)
+        images, noise = b.images(medium.sigma_s), None
+        write_lightfield(out / "lightfield.h5", b, medium.sigma_s, unit_scale=info.to_px(1.0),
+                         attrs={"unit": info.unit, "method": "solver"})
+    else:
+        mc = render_mc(medium, geo, bounces=args.bounces, phase=args.phase, photons=args.photons, seed=args.seed)
+        images, noise = mc.images, mc.noise()
+        for k, err in enumerate(mc.stderr, start=1):
+            write_tiff(out / f"bounce_{k}_stderr.tiff", geo.embed(err))
+    for k, img in enumerate(images, start=1):
+        write_tiff(out / f"bounce_{k}.tiff", geo.embed(img))
+    summary = {
+        "format": "scatterscope-render/1",
+        "capture": str(info.folder),
+        "unit": info.unit,
+        "medium": {"sigma_t": medium.sigma_t / info.to_px(1.0), "albedo": medium.albedo, "g": medium.g,
+                   "sigma_t_per_px": medium.sigma_t, "sigma_s_per_px": medium.sigma_s},
+        "method": args.method,
+        "phase": args.phase,
+        "bounce_sums": [float(v) for v in images.sum(axis=(1, 2))],
+        "seconds": round(time.perf_counter() - start, 3),
+    }
+    if noise is not None:
+        summary["mc_relative_noise"] = [float(v) for v in noise]
+    (out / "render.json").write_text(json.dumps(summary, indent=1) + "\n")
+    return summary, images
+
+
+def cmd_render(args):
+    info = read_capture(args.capture, images=False)
+    medium = medium_in_px(info, args.sigma_t, args.albedo, args.g)
+    out = args.out or Path(f"render-{Path(args.capture).resolve().name}")
+    with output_folder(out, force=args.force) as tmp:
+        summary, _ = _render(info, medium, args, tmp)
+    sums = ", ".join(f"{v:.4g}" for v in summary["bounce_sums"])
+    print(f"rendered {args.bounces} bounces ({args.method}, {summary['seconds']} s) into {out}\nbounce sums: {sums}")
+
+
+def cmd_patterns(args):
+    try:
+        ps = PatternSet(args.width, args.shifts, args.size, args.orientation, args.kind)
+    except ValueError as exc:
+        raise UsageError(f"patterns: {exc}") from None
+    with output_folder(args.out, force=args.force) as tmp:
+        for k, name in enumerate(ps.names()):
+            write_png(tmp / name, ps.image(k))
+        w, h = ps.size
+        write_png(tmp / "white.png", np.full((h, w), 255, np.uint8))
+        write_png(tmp / "black.png", np.zeros((h, w), np.uint8))
+        write_toml(tmp / "patterns.toml", ps.manifest())
+    print(f"wrote {ps.shifts} {ps.kind} patterns (width {ps.width} px, period {ps.period} px, step {ps.step:g} px), "
+          f"white.png, black.png and patterns.toml to {args.out}")
+
+
+def cmd_demo(args):
+    with resources.as_file(resources.files("scatterscope") / "examples" / EXAMPLE) as folder:
+        info = read_capture(folder, images=False)
+    medium = medium_in_px(info, **DEMO_MEDIUM)
+    ns = argparse.Namespace(method="solver", bounces=6, phase="paper", angles=64, supersample=2)
+    print(f"scatterscope demo: plane model of a milk-like medium, sigma_t {DEMO_MEDIUM['sigma_t']}/mm, "
+          f"albedo {medium.albedo}, g {medium.g}, {info.geometry.nx} x {info.geometry.ny} px")
+    with output_folder(args.out, force=args.force) as tmp:
+        summary, images = _render(info, medium, ns, tmp)
+        mc = render_mc(medium, info.geometry, bounces=6, photons=2_000_000, seed=1)
+    total = images.sum()
+    print(f"solver: {summary['seconds']} s for 6 bounces (a fresh install compiles first); Monte Carlo check: {mc.seconds:.1f} s, {mc.photons:.0e} photons")
+    print(" k   share of I   solver vs MC (rel. L2)   MC noise")
+    for k in range(6):
+        err = np.linalg.norm(images[k] - mc.images[k]) / np.linalg.norm(mc.images[k])
+        print(f" {k + 1}   {images[k].sum() / total:10.3f}   {err:22.4f}   {mc.noise()[k]:8.4f}")
+    print(f"wrote bounce_1..6.tiff, lightfield.h5 and render.json to {args.out}")
+
+
+def main(argv=None):
+    args = _parser().parse_args(argv)
+    try:
+        {"render": cmd_render, "patterns": cmd_patterns, "info": lab.info, "simulate": lab.simulate_capture,
+         "demo": cmd_demo}[args.command](args)
+    except (UsageError, CaptureError, OutputExistsError) as exc:
+        print(f"scatterscope: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,155 @@
+"""The virtual lab and capture checks: ``scatterscope simulate`` and ``scatterscope info``."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from ..capture import Capture, read_capture, survey, write_capture
+from ..simulate import Rig, default_geometry, simulate
+from ..store import output_folder, write_tiff
+from ._args import UsageError, medium_args, medium_in_px, number, positive_int, size
+
+
+def add_parsers(sub):
+    i = sub.add_parser("info", help="check a capture folder and summarise what it holds")
+    i.add_argument("capture", help="capture folder (with capture.toml)")
+
+    sm = sub.add_parser("simulate", help="simulate a capture folder (and its truth/) with the plane model and a realistic rig")
+    medium_args(sm)
+    _simulate_args(sm)
+    sm.add_argument("--out", type=Path, required=True, help="output capture folder")
+    sm.add_argument("--force", action="store_true", help="replace an existing output folder")
+
+
+def _simulate_args(p):
+    g = p.add_argument_group("capture geometry (default: an 80x60 tank of 0.5 mm pixels lit from the left, like the Mitsuba captures)")
+    g.add_argument("--like", type=Path, help="copy geometry, pixel size and patterns from this capture (its capture.toml)")
+    g.add_argument("--size", type=size, default=(80, 60), help="frame WIDTHxHEIGHT in pixels (default 80x60)")
+    g.add_argument("--pixel-size", type=number, default=0.5, help="mm per pixel (default 0.5); 0 for coefficients per pixel")
+    g.add_argument("--direction", type=number, help="ray direction, degrees (0 = +x, 90 = +y; default 0)")
+    g.add_argument("--width", type=number, help="lit stripe width along the entry, px (default 4)")
+    g.add_argument("--shifts", type=positive_int, help="pattern images over one period (default 8)")
+    g.add_argument("--kind", choices=("stripes", "sine"), help="pattern kind (default stripes)")
+    r = p.add_argument_group("rig (each effect switchable)")
+    r.add_argument("--projector-black", type=number, default=Rig.projector_black, help="light in black stripes, fraction of white (default 0.01)")
+    r.add_argument("--blur", type=number, default=Rig.blur_px, help="projector defocus, Gaussian sigma across the stripes, px (default 0.5)")
+    r.add_argument("--peak", type=number, default=Rig.peak, help="brightest full-illumination pixel, fraction of the camera range (default 0.8; > 1 saturates)")
+    r.add_argument("--bits", type=int, choices=(8, 16, 32), default=Rig.bits, help="8- or 16-bit integer, or 32-bit float TIFF (default 16)")
+    r.add_argument("--full-well", type=number, default=Rig.full_well, help="electrons at full range (default 20000)")
+    r.add_argument("--read-noise", type=number, default=Rig.read_noise, help="read noise, electrons rms (default 5)")
+    r.add_argument("--camera-black", type=number, default=Rig.camera_black, help="raw value of a black pixel, DN (default 0)")
+    r.add_argument("--no-noise", action="store_true", help="no shot or read noise")
+    r.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+
+
+def _rig(args):
+    try:
+        return Rig(args.projector_black, args.blur, args.peak, args.bits, args.full_well, not args.no_noise,
+                   0.0 if args.no_noise else args.read_noise, args.camera_black, args.seed)
+    except ValueError as exc:
+        raise UsageError(f"simulate: {exc}") from None
+
+
+def lab_plan(args, rig):
+    """The capture ``simulate`` will write: geometry from ``--like`` or ``--size``, the rig's camera."""
+    like = read_capture(args.like, images=False) if args.like else None
+    if like is not None and args.direction is not None:
+        raise UsageError("simulate: --direction conflicts with --like (the capture fixes the geometry)")
+    if args.pixel_size < 0:
+        raise UsageError(f"simulate: --pixel-size must be >= 0 mm, got {args.pixel_size}")
+    try:
+        geometry = like.geometry if like else default_geometry(args.size, args.direction or 0.0)
+    except ValueError as exc:
+        raise UsageError(f"simulate: {exc}") from None
+    kind = args.kind or (like.kind if like else "stripes")
+    shifts = args.shifts or (len(like.images) if like else 8)
+    stem = "stripe" if kind == "stripes" else "sine"
+    return Capture(
+        args.out, geometry, like.pixel_size_mm if like else (args.pixel_size or None),
+        camera_black=rig.camera_black, saturation=None if rig.bits == 32 else rig.range,
+        projector_black=rig.projector_black, height_mm=like.height_mm if like else None,
+        sheet_mm=like.sheet_mm if like else None, kind=kind,
+        width_px=args.width or (like.width_px if like else 4.0),
+        images=tuple(args.out / f"{stem}_{k:02d}.tiff" for k in range(shifts)), full=args.out / "full.tiff")
+
+
+def write_simulation(folder, plan, sim, medium, rig, seconds):
+    """The capture folder and its ``truth/``: parameters and true images in DN above black."""
+    write_capture(folder, plan, sim.frames, sim.full)
+    truth = folder / "truth"
+    truth.mkdir()
+    for k, image in enumerate(sim.bounces[:6], start=1):
+        write_tiff(truth / f"bounce_{k}.tiff", image)
+    for name, image in (("single", sim.single), ("multiple", sim.multiple), ("all", sim.bounces.sum(axis=0))):
+        write_tiff(truth / f"{name}.tiff", image)
+    per_unit = plan.to_px(1.0)
+    energy = sim.bounces.sum(axis=(1, 2))
+    record = {
+        "format": "scatterscope-truth/1", "model": "plane", "phase": "paper", "unit": plan.unit,
+        **{name: getattr(medium, name) / per_unit for name in ("sigma_t", "sigma_s", "sigma_a")},
+        "albedo": medium.albedo, "g": medium.g,
+        **{f"{name}_per_px": getattr(medium, name) for name in ("sigma_t", "sigma_s", "sigma_a")},
+        "scale_dn_per_unit_light": sim.scale, "bounces_rendered": int(sim.bounces.shape[0]),
+        "energy_per_bounce": [float(e) for e in energy / energy.sum()],
+        "rig": {**rig.__dict__},
+        "patterns": {"kind": plan.kind, "width_px": plan.width_px, "shift_px": plan.shift_px,
+                     "shifts": [p.shift for p in sim.patterns]},
+        "truth_files": {"bounce_k.tiff": "light scattered exactly k times (k <= 6), full illumination, noise-free",
+                        "single.tiff": "= bounce_1", "multiple.tiff": "all orders >= 2", "all.tiff": "all orders"},
+        "seconds": round(seconds, 3),
+    }
+    (truth / "truth.json").write_text(json.dumps(record, indent=1) + "\n")
+
+
+def survey_text(cap, sv):
+    """The summary ``info`` prints: what the capture holds and what to do about it."""
+    geo = cap.geometry
+    channels = {1: "grey", 3: "RGB"}[cap.channels]
+    lines = [
+        f"capture {cap.folder}: {len(cap.images)} {cap.kind} images (width {cap.width_px:g} px, step {cap.shift_px:g} px)"
+        + (", full image" if cap.full else ", no full image"),
+        f"  frames {cap.shape[1]} x {cap.shape[0]} px, {cap.bit_depth}-bit {cap.dtype.name}, {channels}"
+        + (f", {cap.pixel_size_mm:g} mm per pixel" if cap.pixel_size_mm else ", no pixel size (coefficients per pixel)"),
+        f"  region {list(geo.region)}, entry {[list(p) for p in geo.entry]}, direction {geo.direction_deg:g} deg, "
+        f"beam {geo.beam_width:.4g} px wide over {sv.beam_pixels} pixels",
+        f"  camera black level {cap.camera_black:g}, saturation {cap.saturation}, projector black level {cap.projector_black:g}",
+    ]
+    if cap.height_mm is not None:
+        lines.append(f"  medium height {cap.height_mm:g} mm" + (f", light sheet {list(cap.sheet_mm)} mm" if cap.sheet_mm else ""))
+    warn = []
+    for c in range(cap.channels):
+        name = ("", " (R)", " (G)", " (B)")[c + 1 if cap.channels == 3 else 0]
+        ratio = "" if sv.mean_over_full is None else f", pattern mean / full {sv.mean_over_full[c]:.3f} (expected {(1 + cap.projector_black) / 2:.3f})"
+        lines.append(f"  channel {c}{name}: peak {sv.peak[c]:g}, {sv.dark[c]} dark and {sv.saturated[c]} saturated pixels, "
+                     f"stripe contrast {sv.contrast[c]:.3f}{ratio}")
+        if sv.saturated[c]:
+            warn.append(f"channel {c}: {sv.saturated[c]} pixels saturated; they are masked; lower the exposure to use them")
+        if not sv.contrast[c] > 0.1:
+            warn.append(f"channel {c}: stripe contrast {sv.contrast[c]:.3f} is low; widen the stripes or refocus the projector")
+        if sv.mean_over_full is not None and abs(sv.mean_over_full[c] - (1 + cap.projector_black) / 2) > 0.05:
+            warn.append(f"channel {c}: pattern images do not average to half the full image; check the order, exposure or light.black_level")
+    return "\n".join(lines + [f"  warning: {w}" for w in warn] + (["  ok: no problems found"] if not warn else []))
+
+
+def info(args):
+    cap = read_capture(args.capture)
+    print(survey_text(cap, survey(cap)))
+
+
+def simulate_capture(args):
+    rig = _rig(args)
+    plan = lab_plan(args, rig)
+    medium = medium_in_px(plan, args.sigma_t, args.albedo, args.g)
+    try:
+        start = time.perf_counter()
+        sim = simulate(medium, plan.geometry, width=plan.width_px, shifts=len(plan.images), kind=plan.kind, rig=rig)
+    except ValueError as exc:
+        raise UsageError(f"simulate: {exc}") from None
+    with output_folder(args.out, force=args.force) as tmp:
+        write_simulation(tmp, plan, sim, medium, rig, seconds=time.perf_counter() - start)
+    print(f"simulated {len(sim.frames)} {plan.kind} images ({sim.bounces.shape[0]} bounces, "
+          f"scale {sim.scale:.4g} DN per unit light) into {args.out}; truth in {args.out / 'truth'}")
+
+
