@@ -165,16 +165,31 @@ class Geometry:
         n = self.entry_length
         return (ax - self.region[0], ay - self.region[1]), ((bx - ax) / n, (by - ay) / n)
 
-    def beam_mask(self):
-        """Pixels of the camera frame whose centre lies on the beam's rays inside the region, bool (rows, cols)."""
+    def entry_gradient(self):
+        """``(du/dx, du/dy)``: how the entry coordinate ``u`` of a ray changes across the image."""
+        (_, _), (tx, ty) = self.local_entry()
+        wx, wy = self.direction
+        det = tx * wy - ty * wx
+        return wy / det, -wx / det
+
+    def entry_coordinates(self):
+        """Entry coordinate ``u`` (px) and distance along the ray ``s`` (px) of every pixel centre, (rows, cols) each.
+
+        The ray through a point enters at ``entry[0] + u * t`` (``t`` the unit
+        vector along the entry) and has travelled ``s`` from there.
+        """
         (ax, ay), _ = self.entry
         (_, _), (tx, ty) = self.local_entry()
         wx, wy = self.direction
         cy, cx = np.mgrid[0:self.shape[0], 0:self.shape[1]] + 0.5
         rx, ry = cx - ax, cy - ay
         det = tx * wy - ty * wx
-        u = (rx * wy - ry * wx) / det
-        s = (tx * ry - ty * rx) / det
+        return (rx * wy - ry * wx) / det, (tx * ry - ty * rx) / det
+
+    def beam_mask(self):
+        """Pixels of the camera frame whose centre lies on the beam's rays inside the region, bool (rows, cols)."""
+        u, s = self.entry_coordinates()
+        cy, cx = np.mgrid[0:self.shape[0], 0:self.shape[1]] + 0.5
         x0, y0, x1, y1 = self.region
         inside = (cx > x0) & (cx < x1) & (cy > y0) & (cy < y1)
         return inside & (u >= 0) & (u <= self.entry_length) & (s >= 0)

@@ -16,7 +16,7 @@ from ..capture import CaptureError, read_capture
 from ..patterns import PatternSet
 from ..store import OutputExistsError, output_folder, write_lightfield, write_png, write_tiff, write_toml
 from ..transport import render_bounces, render_mc
-from . import lab
+from . import lab, separation
 from ._args import UsageError, medium_args, medium_in_px, positive_int, size
 
 EXAMPLE = "milk"
@@ -51,6 +51,7 @@ def _parser():
     pt.add_argument("--force", action="store_true", help="replace an existing output folder")
 
     lab.add_parsers(sub)
+    separation.add_parsers(sub)
 
     d = sub.add_parser("demo", help="render the built-in example and check the solver against the Monte Carlo")
     d.add_argument("--out", type=Path, default=Path("demo-out"), help="output folder (default demo-out)")
@@ -141,6 +142,7 @@ def main(argv=None):
     args = _parser().parse_args(argv)
     try:
         {"render": cmd_render, "patterns": cmd_patterns, "info": lab.info, "simulate": lab.simulate_capture,
+         "separate": separation.run_separate,
          "demo": cmd_demo}[args.command](args)
     except (UsageError, CaptureError, OutputExistsError) as exc:
         print(f"scatterscope: error: {exc}", file=sys.stderr)
