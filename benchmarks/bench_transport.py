@@ -11,12 +11,14 @@ from __future__ import annotations
 import platform
 import statistics
 import time
+from contextlib import nullcontext
 
 import numpy as np
 
-from scatterscope import Geometry, Medium, PlanePhase, render_mc
+from scatterscope import Geometry, Medium, PlanePhase, render_bounces, render_mc
 from scatterscope.transport import propagate
-from scatterscope.transport.solver import scatter_matrix
+from scatterscope.transport import solver
+from scatterscope.transport.solver import _THREADS, scatter_matrix
 
 REPEATS = 9
 
@@ -43,9 +45,38 @@ def bounce_case(n, n_angles, sigma_t=0.1, g=0.5):
         out.sum(axis=0, dtype=np.float64)
         (scatter @ out.reshape(n_angles, -1)).reshape(out.shape)
 
+    def limited():
+        with _THREADS.limit(limits=1, user_api="blas"):  # as render_bounces runs it
+            one_bounce()
+
     a, b, c = (np.ones(field.shape, np.float32) for _ in range(3))
     floor = median_seconds(lambda: np.add(a, b, out=c))
-    return median_seconds(one_bounce), floor
+    return median_seconds(limited), floor
+
+
+def render_case(size, supersample, n_angles):
+    """A whole render (14 bounces), and the same with BLAS free to use every core (the baseline)."""
+    geo = Geometry((0, 0, *size), ((0.0, size[1] / 6), (0.0, 5 * size[1] / 6)), 0.0)
+    m = Medium(0.25, 0.8, 0.3)
+
+    def render():
+        render_bounces(m, geo, bounces=14, supersample=supersample, n_angles=n_angles)
+
+    def unlimited():
+        saved, solver._THREADS = solver._THREADS, _NoLimit()
+        try:
+            render()
+        finally:
+            solver._THREADS = saved
+
+    return median_seconds(render, 5), median_seconds(unlimited, 5)
+
+
+class _NoLimit:
+    """Stands in for the BLAS thread limit of ``render_bounces``: the baseline without it."""
+
+    def limit(self, **_):
+        return nullcontext()
 
 
 def mc_case(estimator, photons=4_000_000):
@@ -64,6 +95,12 @@ def main():
     for n, na in ((256, 64), (128, 32)):
         t, floor = bounce_case(n, na)
         print(f"| {n} x {n} x {na} | {t * 1e3:.1f} | {floor * 1e3:.2f} | {t / floor:.1f} |")
+    print()
+    print("| render, 14 bounces | one BLAS thread (default) ms | BLAS on every core ms | speed-up |")
+    print("|---|---|---|---|")
+    for size, ss, na in (((40, 30), 1, 32), ((80, 60), 2, 64), ((128, 128), 2, 64)):
+        t, base = render_case(size, ss, na)
+        print(f"| {size[0]} x {size[1]}, supersample {ss}, {na} angles | {t * 1e3:.0f} | {base * 1e3:.0f} | {base / t:.2f} |")
     print()
     print("| Monte Carlo estimator | collisions per second (median of 5) |")
     print("|---|---|")

@@ -120,6 +120,7 @@ class Simulation:
         True per-bounce images under full illumination, DN above black.
     scale : float
         DN per unit of the model's light (the capture's unknown scale).
+    rig : Rig
     """
 
     geometry: Geometry
@@ -129,6 +130,15 @@ class Simulation:
     clean: np.ndarray
     bounces: np.ndarray
     scale: float
+    rig: Rig
+
+    def images(self):
+        """The pattern images as ``Capture.frames`` would give them: float, black level off, NaN where clipped."""
+        for raw in self.frames:
+            image = raw.astype(np.float64)[..., None]
+            if self.rig.bits != 32:
+                image[image >= self.rig.range] = np.nan
+            yield image - self.rig.camera_black
 
     @property
     def single(self):
@@ -197,4 +207,4 @@ def simulate(medium, geometry, *, width, shifts, kind="stripes", rig=Rig(), tol=
     clean = geometry.embed(scale * light)
     frames = [rig.expose(image, rng) for image in clean]
     return Simulation(geometry, patterns, frames, rig.expose(geometry.embed(scale * full_total), rng),
-                      clean.astype(np.float32), geometry.embed(scale * full).astype(np.float32), scale)
+                      clean.astype(np.float32), geometry.embed(scale * full).astype(np.float32), scale, rig)

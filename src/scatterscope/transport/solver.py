@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from ..geometry import Geometry
 from ..phase import PlanePhase
@@ -13,6 +14,11 @@ from .beam import beam_fluence
 from .sweep import propagate
 
 __all__ = ["Bounces", "render_bounces"]
+
+# OpenBLAS threads spin for a while after each product and take the cores the
+# compiled sweep needs next; with one BLAS thread a render is 1.3-6x faster
+# (docs/benchmarks.md).
+_THREADS = ThreadpoolController()
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,9 +163,10 @@ def render_bounces(sigma_t, geometry, *, g=0.0, bounces=8, pattern=None, phase="
     if int(supersample) < 1:
         raise ValueError(f"supersample must be >= 1, got {supersample!r}")
     bounces, n_angles, s = int(bounces), int(n_angles), int(supersample)
-    fine = _render_unit(sigma_t / s, _refined(geometry, s), PlanePhase(g, phase), bounces,
-                        None if pattern is None else pattern.scaled(s),
-                        n_angles, lightfields, None if tol is None else (tol, sigma_s / s))
+    with _THREADS.limit(limits=1, user_api="blas"):
+        fine = _render_unit(sigma_t / s, _refined(geometry, s), PlanePhase(g, phase), bounces,
+                            None if pattern is None else pattern.scaled(s),
+                            n_angles, lightfields, None if tol is None else (tol, sigma_s / s))
     bounces = fine.n_bounces
     # Fine units: lengths and the beam's irradiance per width are s times larger (docs/model.md).
     k = np.arange(1, bounces + 1, dtype=float)
