@@ -29,11 +29,15 @@ class WidthStudy:
         Lit stripe widths, px.
     single_error, multiple_error : ndarray
         Of ``I1`` against the true single scattering and ``IM`` against the true multiple.
+    single_bias : ndarray
+        ``sum(I1 - truth) / sum(truth)``: negative where blur washes the
+        stripes out, positive where the stripe's own multiple scattering leaks in.
     """
 
     widths: np.ndarray
     single_error: np.ndarray
     multiple_error: np.ndarray
+    single_bias: np.ndarray
 
     @property
     def error(self):
@@ -75,8 +79,9 @@ def width_study(medium, geometry, rig, widths=range(1, 12), *, estimator="minmax
         sim = simulate(medium, geometry, width=w, shifts=2 * int(w), rig=replace(rig, seed=rig.seed + int(w)),
                        supersample=supersample, n_angles=n_angles)
         sep = separate(sim.images(), sim.patterns, geometry, projector_black=rig.projector_black, estimator=estimator)
-        rows.append((w, _relative(sep.single[..., 0], sim.single, beam), _relative(sep.multiple[..., 0], sim.multiple, beam)))
-    w, e1, em = (np.array(c, float) for c in zip(*rows))
-    return WidthStudy(w, e1, em)
+        single = sep.single[..., 0]
+        rows.append((w, _relative(single, sim.single, beam), _relative(sep.multiple[..., 0], sim.multiple, beam),
+                     float(np.nansum(single[beam] - sim.single[beam]) / sim.single[beam].sum())))
+    return WidthStudy(*(np.array(c, float) for c in zip(*rows)))
 
 

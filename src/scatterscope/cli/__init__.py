@@ -141,7 +141,7 @@ def cmd_demo(args):
 def main(argv=None):
     args = _parser().parse_args(argv)
     try:
-        {"render": cmd_render, "patterns": cmd_patterns, "info": lab.info, "simulate": lab.simulate_capture,
+        {"render": cmd_render, "patterns": cmd_patterns, "info": lab.info, "simulate": lab.simulate_capture, "plan": lab.plan_widths,
          "separate": separation.run_separate,
          "demo": cmd_demo}[args.command](args)
     except (UsageError, CaptureError, OutputExistsError) as exc:

@@ -1,4 +1,4 @@
-"""The virtual lab and capture checks: ``scatterscope simulate`` and ``scatterscope info``."""
+"""The virtual lab and capture checks: ``scatterscope simulate``, ``plan`` and ``info``."""
 
 from __future__ import annotations
 
@@ -7,7 +7,10 @@ import time
 from pathlib import Path
 
 from ..capture import Capture, read_capture, survey, write_capture
+from ..plan import width_study
+from ..separate import ESTIMATORS
 from ..simulate import Rig, default_geometry, simulate
+from ..viz import plot_width_study
 from ..store import output_folder, write_tiff
 from ._args import UsageError, medium_args, medium_in_px, number, positive_int, size
 
@@ -22,16 +25,35 @@ def add_parsers(sub):
     sm.add_argument("--out", type=Path, required=True, help="output capture folder")
     sm.add_argument("--force", action="store_true", help="replace an existing output folder")
 
+    pl = sub.add_parser("plan", help="stripe-width study (paper Fig. 10): simulate, separate and score widths 1..11 px")
+    medium_args(pl)
+    _geometry_args(pl)
+    _rig_args(pl)
+    pl.add_argument("--widths", type=positive_int, nargs="+", default=list(range(1, 12)), help="stripe widths, px (default 1..11)")
+    pl.add_argument("--estimator", choices=ESTIMATORS, default="minmax", help="separation estimator to plan for (default minmax)")
+    pl.add_argument("--out", type=Path, required=True, help="output folder (plan.json, width_study.png/.svg)")
+    pl.add_argument("--force", action="store_true", help="replace an existing output folder")
+    pl.set_defaults(width=None, shifts=None, kind=None)
+
 
 def _simulate_args(p):
+    g = _geometry_args(p)
+    g.add_argument("--width", type=number, help="lit stripe width along the entry, px (default 4)")
+    g.add_argument("--shifts", type=positive_int, help="pattern images over one period (default 8)")
+    g.add_argument("--kind", choices=("stripes", "sine"), help="pattern kind (default stripes)")
+    _rig_args(p)
+
+
+def _geometry_args(p):
     g = p.add_argument_group("capture geometry (default: an 80x60 tank of 0.5 mm pixels lit from the left, like the Mitsuba captures)")
     g.add_argument("--like", type=Path, help="copy geometry, pixel size and patterns from this capture (its capture.toml)")
     g.add_argument("--size", type=size, default=(80, 60), help="frame WIDTHxHEIGHT in pixels (default 80x60)")
     g.add_argument("--pixel-size", type=number, default=0.5, help="mm per pixel (default 0.5); 0 for coefficients per pixel")
     g.add_argument("--direction", type=number, help="ray direction, degrees (0 = +x, 90 = +y; default 0)")
-    g.add_argument("--width", type=number, help="lit stripe width along the entry, px (default 4)")
-    g.add_argument("--shifts", type=positive_int, help="pattern images over one period (default 8)")
-    g.add_argument("--kind", choices=("stripes", "sine"), help="pattern kind (default stripes)")
+    return g
+
+
+def _rig_args(p):
     r = p.add_argument_group("rig (each effect switchable)")
     r.add_argument("--projector-black", type=number, default=Rig.projector_black, help="light in black stripes, fraction of white (default 0.01)")
     r.add_argument("--blur", type=number, default=Rig.blur_px, help="projector defocus, Gaussian sigma across the stripes, px (default 0.5)")
@@ -101,6 +123,33 @@ def write_simulation(folder, plan, sim, medium, rig, seconds):
         "seconds": round(seconds, 3),
     }
     (truth / "truth.json").write_text(json.dumps(record, indent=1) + "\n")
+
+
+def plan_widths(args):
+    rig = _rig(args)
+    plan = lab_plan(args, rig)
+    medium = medium_in_px(plan, args.sigma_t, args.albedo, args.g)
+    start = time.perf_counter()
+    try:
+        study = width_study(medium, plan.geometry, rig, args.widths, estimator=args.estimator)
+    except ValueError as exc:
+        raise UsageError(f"plan: {exc}") from None
+    with output_folder(args.out, force=args.force) as tmp:
+        plot_width_study(study, tmp / "width_study", blur=rig.blur_px)
+        record = {"format": "scatterscope-plan/1", "unit": plan.unit, "sigma_t": args.sigma_t, "albedo": args.albedo,
+                  "g": args.g, "rig": {**rig.__dict__}, "estimator": args.estimator,
+                  "widths_px": study.widths.tolist(), "single_error": study.single_error.tolist(),
+                  "multiple_error": study.multiple_error.tolist(), "single_bias": study.single_bias.tolist(),
+                  "recommended_width_px": study.recommended,
+                  "seconds": round(time.perf_counter() - start, 3)}
+        (tmp / "plan.json").write_text(json.dumps(record, indent=1) + "\n")
+    print(f"stripe-width study, {args.estimator} separation, blur {rig.blur_px:g} px (relative L2 over the beam):")
+    print(" width px   I1 error   IM error   mean    I1 bias")
+    for w, e1, em, e, b in zip(study.widths, study.single_error, study.multiple_error, study.error, study.single_bias):
+        mark = "  <- recommended" if w == study.recommended else ""
+        print(f" {w:8g}   {e1:8.3f}   {em:8.3f}   {e:5.3f}   {b:+7.3f}{mark}")
+    print(" (I1 bias < 0: blur washes the stripes out; > 0: the stripe's own multiple scattering leaks in)")
+    print(f"recommended stripe width: {study.recommended:g} px; wrote plan.json and width_study.png/.svg to {args.out}")
 
 
 def survey_text(cap, sv):
