@@ -32,7 +32,7 @@ def make_capture(folder, n, cols, rows):
                    images=tuple(folder / f"stripe_{k:02d}.tiff" for k in range(n)))
     rng = np.random.default_rng(0)
     frames = [rng.integers(0, 60000, (rows, cols), dtype=np.uint16) for _ in range(n)]
-    write_capture(folder, plan, frames)
+    write_capture(folder, plan, dict(zip(plan.images, frames)))
 
 
 def measure(fn):

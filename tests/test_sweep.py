@@ -1,44 +1,103 @@
-"""The fast propagation kernel against a brute-force quadrature of the same integral."""
+"""3-D objects (paper Sec. 4.2): captures swept across an object, separated into direct and global volumes."""
+
+import json
 
 import numpy as np
 import pytest
+import tifffile
 
-from scatterscope.transport import propagate, propagate_reference
+from scatterscope import Medium
+from scatterscope.capture import CaptureError, read_capture
+from scatterscope.cli import main
+from scatterscope.separate import separate
+from scatterscope.simulate import Rig, default_geometry, simulate
 
-
-def smooth_source(ny, nx):
-    y, x = np.mgrid[0:ny, 0:nx] + 0.5
-    return np.exp(-((x - 6) ** 2 + (y - 8) ** 2) / 18.0)
-
-
-@pytest.mark.parametrize("angle_deg", [0.0, 17.0, 45.0, 100.0, 200.0, 290.0])
-def test_propagate_matches_reference(angle_deg):
-    src = smooth_source(16, 20)[None]
-    a = np.array([np.radians(angle_deg)])
-    fast = propagate(src, a, 0.2)
-    ref = propagate_reference(src, a, 0.2, samples=6, step=0.01)
-    err = np.linalg.norm(fast - ref) / np.linalg.norm(ref)
-    # Axis-aligned rays are exact for a piecewise-constant source; slanted ones
-    # carry the shear's sub-pixel remapping (measured 0.8-1.3 % here).
-    assert err < (2e-3 if angle_deg % 90 == 0 else 0.02)
+SLICES = [(0.1, 0.9, 0.3), (0.5, 0.8, 0.3), (1.0, 0.95, 0.6)]  # 1/mm: a clear, a milky and a dense layer
+CLEAN = ["--no-noise", "--bits", "32", "--projector-black", "0", "--blur", "0"]
 
 
-def test_straight_ray_closed_form():
-    # uniform source q on one row: mean of (1 - exp(-s x)) q / s over each pixel
-    src = np.zeros((1, 3, 10))
-    src[0, 1] = 2.0
-    s = 0.3
-    out = propagate(src, np.array([0.0]), s)
-    j = np.arange(10)
-    expect = 2.0 / s * (1 - (np.exp(-s * j) - np.exp(-s * (j + 1))) / s)
-    np.testing.assert_allclose(out[0, 1], expect, rtol=1e-12)
-    assert not out[0, 0].any() and not out[0, 2].any()
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "cap"
+    args = ["simulate", "--size", "40x30", "--slice-spacing", "0.5", "--out", str(out), *CLEAN]
+    for s in SLICES:
+        args += ["--slice", ",".join(map(str, s))]
+    assert main(args) == 0
+    return out
 
 
-def test_float32_and_several_directions_at_once():
-    src = np.repeat(smooth_source(12, 12)[None], 4, axis=0).astype(np.float32)
-    a = np.radians([0.0, 30.0, 120.0, 250.0])
-    out = propagate(src, a, 0.5)
-    assert out.dtype == np.float32
-    for m in range(4):
-        np.testing.assert_allclose(out[m], propagate(src[m:m + 1].astype(float), a[m:m + 1], 0.5)[0], rtol=1e-5)
+def test_swept_capture_reads_back_one_stripe_set_per_position(swept):
+    cap = read_capture(swept)
+    assert [pos for pos, _ in cap.slices()] == [0.0, 0.5, 1.0]
+    assert all(len(part.images) == 8 and part.full is not None for _, part in cap.slices())
+    truth = json.loads((swept / "truth" / "truth.json").read_text())
+    assert [s["sigma_t"] for s in truth["sweep"]] == pytest.approx([s[0] for s in SLICES])
+
+
+def test_each_cross_section_separates_as_its_own_medium(swept, tmp_path):
+    out = tmp_path / "vol"
+    assert main(["separate", str(swept), "--out", str(out)]) == 0
+    direct, global_ = (tifffile.imread(out / f"{n}.tiff") for n in ("direct", "global"))
+    truth_1, truth_m = (tifffile.imread(swept / "truth" / f"{n}.tiff") for n in ("single", "multiple"))
+    assert direct.shape == global_.shape == truth_1.shape == (3, 30, 40)
+    geo = default_geometry((40, 30))
+    scale = json.loads((swept / "truth" / "truth.json").read_text())["scale_dn_per_unit_light"]
+    clean = Rig(projector_black=0.0, blur_px=0.0, bits=32, shot_noise=False, read_noise=0.0)
+    for i, (sigma_t, albedo, g) in enumerate(SLICES):
+        # The same medium captured alone, rescaled to the sweep's common exposure, separates identically.
+        alone = simulate(Medium(sigma_t * 0.5, albedo, g), geo, width=4, shifts=8, rig=clean)
+        sep = separate([c[..., None] for c in alone.clean], alone.patterns, geo)
+        k = scale / alone.scale
+        np.testing.assert_allclose(direct[i], k * sep.single[..., 0], rtol=1e-4, atol=1e-6 * direct[i].max())
+        np.testing.assert_allclose(global_[i], k * sep.multiple[..., 0], rtol=1e-4, atol=1e-6 * global_[i].max())
+    # Against the known answer, the leak of 4-px stripes grows with the layer's density. Measured
+    # (relative L2 of the direct part): 0.072, 0.190, 0.828.
+    err = [np.linalg.norm(direct[i] - truth_1[i]) / np.linalg.norm(truth_1[i]) for i in range(3)]
+    assert err == pytest.approx([0.072, 0.190, 0.828], abs=0.02)
+    assert (out / "direct.png").is_file() and json.loads((out / "separation.json").read_text())["positions_mm"] == [0.0, 0.5, 1.0]
+
+
+def _sweep_toml(folder, sweep_lines, patterns_extra=""):
+    (folder / "capture.toml").write_text(f"""format = "scatterscope-capture/1"
+[medium]
+region = [0, 0, 40, 30]
+[light]
+entry = [[0.0, 5.0], [0.0, 25.0]]
+direction_deg = 0.0
+[patterns]
+kind = "stripes"
+width_px = 4
+{patterns_extra}
+[sweep]
+{sweep_lines}
+""")
+
+
+@pytest.mark.parametrize("lines, extra, key", [
+    ('positions_mm = [0.0, 1.0]\nimages = [["a.tiff", "b.tiff"], ["a.tiff", "b.tiff"]]', 'images = ["a.tiff", "b.tiff"]', "patterns.images"),
+    ('positions_mm = [1.0, 0.0]\nimages = [["a.tiff", "b.tiff"], ["a.tiff", "b.tiff"]]', "", "sweep.positions_mm"),
+    ('positions_mm = []\nimages = []', "", "sweep.positions_mm"),
+    ('positions_mm = [0.0, 1.0]\nimages = [["a.tiff", "b.tiff"]]', "", "sweep.images"),
+    ('positions_mm = [0.0, 1.0]\nimages = [["a.tiff", "b.tiff"], ["a.tiff"]]', "", "sweep.images"),
+    ('positions_mm = [0.0, 1.0]\nimages = [["a.tiff", "b.tiff"], ["a.tiff", "b.tiff", "a.tiff"]]', "", "same number of shifts"),
+    ('positions_mm = [0.0, 1.0]\nimages = [["a.tiff", "b.tiff"], ["a.tiff", "../b.tiff"]]', "", "leaves the capture folder"),
+    ('positions_mm = [0.0, 1.0]\nimages = [["a.tiff", "b.tiff"], ["a.tiff", "b.tiff"]]\nfull = ["a.tiff"]', "", "sweep.full"),
+    ('positions_mm = [0.0, 1.0]\nimages = [["a.tiff", "b.tiff"], ["a.tiff", "c.tiff"]]', "", "c.tiff: sweep.images: missing image"),
+    ('positions_mm = [0.0]\nimages = [["a.tiff", "b.tiff"]]\nspacing = 1', "", "sweep.spacing"),
+])
+def test_sweep_refusals(tmp_path, lines, extra, key):
+    for name in ("a.tiff", "b.tiff"):
+        tifffile.imwrite(tmp_path / name, np.zeros((30, 40), np.uint16))
+    _sweep_toml(tmp_path, lines, extra)
+    with pytest.raises(CaptureError, match=key.replace(".", r"\.")):
+        read_capture(tmp_path)
+
+
+def test_simulate_needs_one_medium_or_slices(tmp_path, capsys):
+    assert main(["simulate", "--size", "20x20", "--out", str(tmp_path / "x")]) == 2
+    assert main(["simulate", "--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3", "--slice", "0.5,0.8,0.3",
+                 "--out", str(tmp_path / "x")]) == 2
+    assert "not both" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["simulate", "--slice", "0.5,0.8", "--out", str(tmp_path / "x")])
+    assert "SIGMA_T,ALBEDO,G" in capsys.readouterr().err and not (tmp_path / "x").exists()

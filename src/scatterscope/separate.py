@@ -32,8 +32,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import Pattern
-
 __all__ = ["Separation", "separate", "footprint_response", "ESTIMATORS"]
 
 ESTIMATORS = ("minmax", "fit")

@@ -16,7 +16,7 @@ import numpy as np
 from .geometry import Geometry, Pattern
 from .transport import render_bounces
 
-__all__ = ["Rig", "Simulation", "simulate", "default_geometry"]
+__all__ = ["Rig", "Simulation", "simulate", "simulate_sweep", "default_geometry"]
 
 
 @dataclass(frozen=True)
@@ -192,19 +192,39 @@ def simulate(medium, geometry, *, width, shifts, kind="stripes", rig=Rig(), tol=
     -------
     Simulation
     """
+    return simulate_sweep([medium], geometry, width=width, shifts=shifts, kind=kind, rig=rig, tol=tol,
+                          max_bounces=max_bounces, n_angles=n_angles, supersample=supersample)[0]
+
+
+def simulate_sweep(media, geometry, *, width, shifts, kind="stripes", rig=Rig(), **solver):
+    """Simulate a capture swept across an object: one stripe set per cross-section (paper Sec. 4.2).
+
+    Cross-section ``i`` is a plane-model slab of ``media[i]``; all are
+    exposed alike (one scale, set by the brightest), with one noise stream.
+    ``solver`` takes ``simulate``'s ``tol``, ``max_bounces``, ``n_angles``, ``supersample``.
+
+    Returns
+    -------
+    list of Simulation
+    """
+    patterns = [Pattern(width, k * 2.0 * width / shifts, kind, rig.blur_px) for k in range(shifts)]
+    lights = [_light(m, geometry, patterns, rig.projector_black, **solver) for m in media]
+    brightest = max(full.sum(axis=0).max() for _, full in lights)
+    scale = rig.peak * (rig.range - rig.camera_black) / max(brightest, 1e-300)
+    rng = np.random.default_rng(rig.seed)
+    sims = []
+    for stripes, full in lights:
+        clean = geometry.embed(scale * stripes)
+        frames = [rig.expose(image, rng) for image in clean]
+        sims.append(Simulation(geometry, patterns, frames, rig.expose(geometry.embed(scale * full.sum(axis=0)), rng),
+                               clean.astype(np.float32), geometry.embed(scale * full).astype(np.float32), scale, rig))
+    return sims
+
+
+def _light(medium, geometry, patterns, black, *, tol=1e-5, max_bounces=200, n_angles=64, supersample=2):
+    """The pattern images (projector black level mixed in) and the full-illumination bounces, model units."""
     full = render_bounces(medium, geometry, bounces=max_bounces, tol=tol, n_angles=n_angles,
                           supersample=supersample).images(medium.sigma_s)
-    count = full.shape[0]
-    step = 2.0 * width / shifts
-    patterns = [Pattern(width, k * step, kind, rig.blur_px) for k in range(shifts)]
-    lit = np.stack([render_bounces(medium, geometry, bounces=count, pattern=p, n_angles=n_angles,
+    lit = np.stack([render_bounces(medium, geometry, bounces=full.shape[0], pattern=p, n_angles=n_angles,
                                    supersample=supersample).total(medium.sigma_s) for p in patterns])
-    full_total = full.sum(axis=0)
-    b = rig.projector_black
-    light = (1.0 - b) * lit + b * full_total
-    scale = rig.peak * (rig.range - rig.camera_black) / max(full_total.max(), 1e-300)
-    rng = np.random.default_rng(rig.seed)
-    clean = geometry.embed(scale * light)
-    frames = [rig.expose(image, rng) for image in clean]
-    return Simulation(geometry, patterns, frames, rig.expose(geometry.embed(scale * full_total), rng),
-                      clean.astype(np.float32), geometry.embed(scale * full).astype(np.float32), scale, rig)
+    return (1.0 - black) * lit + black * full.sum(axis=0), full

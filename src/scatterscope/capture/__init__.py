@@ -9,7 +9,7 @@ refusal is a ``CaptureError`` naming the file and the key.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -101,6 +101,11 @@ class Capture:
         1 (grey) or 3 (RGB).
     dtype : numpy.dtype
         Sample type on disk (uint8, uint16 or float32).
+    source : {"patterns", "sweep"}
+        The table that lists the images (named in errors).
+    sweep : tuple of (position_mm, images, full), or None
+        A capture swept across a 3-D object: one stripe set per cross-section
+        (``docs/capture.md``); ``images`` and ``full`` are then the first set's.
     """
 
     folder: Path
@@ -118,6 +123,19 @@ class Capture:
     shape: tuple | None = None
     channels: int = 1
     dtype: np.dtype = field(default=np.dtype(np.float32))
+    source: str = "patterns"
+    sweep: tuple | None = None
+
+    def slices(self):
+        """``(position_mm, Capture)`` per cross-section: one, at ``None``, unless swept."""
+        if self.sweep is None:
+            return [(None, self)]
+        return [(pos, replace(self, images=images, full=full, sweep=None)) for pos, images, full in self.sweep]
+
+    def named_images(self):
+        """Every image path the capture names, in order (all sets of a sweep)."""
+        sets = [(self.images, self.full)] if self.sweep is None else [(i, f) for _, i, f in self.sweep]
+        return [p for images, full in sets for p in images + (() if full is None else (full,))]
 
     @property
     def unit(self):
@@ -205,15 +223,24 @@ class Capture:
             "medium": {"region": list(self.geometry.region), "height_mm": self.height_mm},
             "light": {"entry": [list(start), list(end)], "direction_deg": self.geometry.direction_deg,
                       "black_level": self.projector_black, "sheet_mm": None if self.sheet_mm is None else list(self.sheet_mm)},
-            "patterns": {"kind": self.kind, "width_px": self.width_px, "images": [self._name(p) for p in self.images],
-                         "full": None if self.full is None else self._name(self.full)},
+            "patterns": {"kind": self.kind, "width_px": self.width_px}, **self._image_tables(),
         }
+
+    def _image_tables(self):
+        if self.sweep is None:
+            return {"patterns": {"kind": self.kind, "width_px": self.width_px,
+                                 "images": [self._name(p) for p in self.images],
+                                 "full": None if self.full is None else self._name(self.full)}}
+        fulls = [f for _, _, f in self.sweep]
+        return {"sweep": {"positions_mm": [pos for pos, _, _ in self.sweep],
+                          "images": [[self._name(p) for p in images] for _, images, _ in self.sweep],
+                          "full": None if None in fulls else [self._name(f) for f in fulls]}}
 
     def _name(self, path):
         return Path(path).relative_to(self.folder).as_posix()
 
     def _key(self, path):
-        return "patterns.full" if path == self.full else "patterns.images"
+        return f"{self.source}.full" if path == self.full else f"{self.source}.images"
 
 
 def survey(capture):
@@ -264,12 +291,13 @@ def read_capture(folder, *, images=True):
     return Capture(**read_description(path, image_format if images else _first_header))
 
 
-def _first_header(files, full):
+def _first_header(sets, table):
     """The first image's header if it exists; the description alone otherwise."""
-    return probe(files[0], "patterns.images") if files[0].exists() else (None, np.dtype(np.float32))
+    first = sets[0][0][0]
+    return probe(first, f"{table}.images") if first.exists() else (None, np.dtype(np.float32))
 
 
-def write_capture(folder, capture, frames, full=None):
+def write_capture(folder, capture, images):
     """Write ``capture`` into ``folder``: its ``capture.toml`` and its images as TIFF.
 
     Parameters
@@ -278,15 +306,14 @@ def write_capture(folder, capture, frames, full=None):
         An existing, empty folder (``store.output_folder`` makes it atomic);
         image names are taken relative to ``capture.folder``.
     capture : Capture
-    frames : sequence of ndarray
-        The pattern images (uint8, uint16 or float32), in order.
-    full : ndarray, optional
-        The all-lit image, written when ``capture.full`` names it.
+    images : dict of Path to ndarray
+        An image (uint8, uint16 or float32) for every path the capture names
+        (``Capture.named_images``).
     """
     import tifffile
 
     folder = Path(folder)
-    named = list(zip(capture.images, frames)) + ([] if capture.full is None else [(capture.full, full)])
-    for path, image in named:
+    for path in capture.named_images():
+        image = images[path]
         tifffile.imwrite(folder / capture._name(path), image, photometric="rgb" if image.ndim == 3 else "minisblack")
     write_toml(folder / "capture.toml", {"format": FORMAT, **capture.description()})

@@ -56,17 +56,15 @@ def probe(path, key):
     return shape, dtype
 
 
-def image_format(images, full):
-    """Shape and type of the first image; every other must match it."""
+def image_format(sets, table="patterns"):
+    """Shape and type of the first image of ``(images, full)`` sets; every other must match it."""
     first = None
-    for path in images + (() if full is None else (full,)):
-        key = "patterns.full" if path == full else "patterns.images"
-        shape, dtype = probe(path, key)
-        if first is None:
-            first = (shape, dtype)
-        elif (shape, dtype) != first:
-            raise CaptureError(f"{path}: {key}: is {describe(shape, dtype)}, "
-                               f"the first image {images[0].name} is {describe(*first)}")
+    for images, full in sets:
+        for path in images + (() if full is None else (full,)):
+            key = f"{table}.full" if path == full else f"{table}.images"
+            shape, dtype = probe(path, key)
+            if first is None:
+                first, name = (shape, dtype), path.name
+            elif (shape, dtype) != first:
+                raise CaptureError(f"{path}: {key}: is {describe(shape, dtype)}, the first image {name} is {describe(*first)}")
     return first
-
-

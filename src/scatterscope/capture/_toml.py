@@ -13,11 +13,12 @@ from ._base import CaptureError
 
 FORMAT = "scatterscope-capture/1"
 _KEYS = {
-    None: {"format", "camera", "medium", "light", "patterns"},
+    None: {"format", "camera", "medium", "light", "patterns", "sweep"},
     "camera": {"pixel_size_mm", "black_level", "saturation"},
     "medium": {"region", "height_mm"},
     "light": {"entry", "direction_deg", "black_level", "sheet_mm"},
     "patterns": {"kind", "width_px", "images", "full"},
+    "sweep": {"positions_mm", "images", "full"},
 }
 
 def _number(value):
@@ -131,22 +132,55 @@ def _slab(r, medium, light):
     return height, (float(sheet[0]), float(sheet[1]))
 
 
-def _pattern_files(r, folder, patterns):
+def _names(r, value, key, least, kind):
+    if not (isinstance(value, list) and all(isinstance(n, str) and n for n in value)):
+        r.fail(key, f"must be a list of file names, got {value!r}")
+    if len(value) < least:
+        r.fail(key, f"{kind} need at least {least} images, got {len(value)}")
+    return value
+
+
+def _pattern_files(r, folder, patterns, swept):
+    """Kind, width, and the ``(images, full)`` of each stripe set (one unless swept)."""
     kind = r.string(patterns, "patterns", "kind", required=False) or "stripes"
     if kind not in ("stripes", "sine"):
         r.fail("patterns.kind", f"must be 'stripes' or 'sine', got {kind!r}")
     width = r.number(patterns, "patterns", "width_px", low=(0.0, False))
+    least = 3 if kind == "sine" else 2
+    if swept:
+        for key in ("images", "full"):
+            if key in patterns:
+                r.fail(f"patterns.{key}", "a swept capture lists its images in [sweep]")
+        return kind, width
     names = patterns.get("images")
     if names is None:
         r.fail("patterns.images", "missing required key")
-    if not (isinstance(names, list) and all(isinstance(n, str) and n for n in names)):
-        r.fail("patterns.images", f"must be a list of file names, got {names!r}")
-    least = 3 if kind == "sine" else 2
-    if len(names) < least:
-        r.fail("patterns.images", f"{kind} need at least {least} images, got {len(names)}")
-    images = tuple(r.image_path(folder, n, "patterns.images") for n in names)
+    images = tuple(r.image_path(folder, n, "patterns.images") for n in _names(r, names, "patterns.images", least, kind))
     full = r.string(patterns, "patterns", "full", required=False)
-    return kind, width, images, None if full is None else r.image_path(folder, full, "patterns.full")
+    return kind, width, ((images, None if full is None else r.image_path(folder, full, "patterns.full")),)
+
+
+def _sweep(r, folder, sweep, kind):
+    """Positions and the ``(images, full)`` of each cross-section of a swept capture."""
+    positions = sweep.get("positions_mm")
+    if not (isinstance(positions, list) and positions and all(_number(v) for v in positions)):
+        r.fail("sweep.positions_mm", f"must be a non-empty list of positions in mm, got {positions!r}")
+    if any(b <= a for a, b in zip(positions, positions[1:])):
+        r.fail("sweep.positions_mm", f"must increase, got {positions!r}")
+    sets = sweep.get("images")
+    if not (isinstance(sets, list) and len(sets) == len(positions)):
+        r.fail("sweep.images", f"must hold one list of images per position ({len(positions)}), got {sets!r}")
+    least = 3 if kind == "sine" else 2
+    sets = [_names(r, names, "sweep.images", least, kind) for names in sets]
+    if len({len(names) for names in sets}) != 1:
+        r.fail("sweep.images", f"every position needs the same number of shifts, got {[len(n) for n in sets]}")
+    full = sweep.get("full")
+    if full is not None and not (isinstance(full, list) and len(full) == len(positions) and all(isinstance(n, str) and n for n in full)):
+        r.fail("sweep.full", f"must be one file name per position ({len(positions)}), got {full!r}")
+    return tuple(float(v) for v in positions), tuple(
+        (tuple(r.image_path(folder, n, "sweep.images") for n in names),
+         None if full is None else r.image_path(folder, full[i], "sweep.full"))
+        for i, names in enumerate(sets))
 
 
 def _camera(r, camera, dtype):
@@ -163,9 +197,10 @@ def _camera(r, camera, dtype):
 def read_description(path, image_format):
     """Check ``capture.toml`` at ``path``; return the keyword arguments of ``Capture``.
 
-    ``image_format(files, full)`` gives ``(shape, dtype)`` of the images (or
-    ``(None, float32)`` when they are not checked); the frame shape bounds
-    the region, the sample type sets the default saturation.
+    ``image_format(sets, table)`` gives ``(shape, dtype)`` of the images of
+    every ``(images, full)`` set (or ``(None, float32)`` when they are not
+    checked); the frame shape bounds the region, the sample type sets the
+    default saturation.
     """
     folder = path.parent
     r = _Reader(path)
@@ -177,10 +212,19 @@ def read_description(path, image_format):
     pixel = r.number(camera, "camera", "pixel_size_mm", required=False, low=(0.0, False))
     projector_black = r.number(light, "light", "black_level", required=False, low=(0.0, True), high=(1.0, False), default=0.0)
     height, sheet = _slab(r, medium, light)
-    kind, width, files, full = _pattern_files(r, folder, patterns)
-    shape, dtype = image_format(files, full)
+    swept = "sweep" in data
+    kind, width, *sets = _pattern_files(r, folder, patterns, swept)
+    positions = None
+    if swept:
+        positions, sets = _sweep(r, folder, r.table(data, "sweep"), kind)
+    else:
+        sets = sets[0]
+    shape, dtype = image_format(sets, "sweep" if swept else "patterns")
     black, saturation = _camera(r, camera, dtype)
     geometry = _geometry(r, medium, light, None if shape is None else shape[:2])
+    images, full = sets[0]
     return dict(folder=folder, geometry=geometry, pixel_size_mm=pixel, camera_black=black, saturation=saturation,
                 projector_black=projector_black, height_mm=height, sheet_mm=sheet, kind=kind, width_px=width,
-                images=files, full=full, shape=geometry.shape, channels=1 if shape is None else shape[2], dtype=dtype)
+                images=images, full=full, shape=geometry.shape, channels=1 if shape is None else shape[2], dtype=dtype,
+                source="sweep" if swept else "patterns",
+                sweep=None if positions is None else tuple((p, i, f) for p, (i, f) in zip(positions, sets)))

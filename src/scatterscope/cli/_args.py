@@ -38,10 +38,21 @@ def number(text):
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
 
 
-def medium_args(p):
-    p.add_argument("--sigma-t", type=number, required=True, help="extinction coefficient (1/mm with camera.pixel_size_mm, else 1/px)")
-    p.add_argument("--albedo", type=number, required=True, help="single-scattering albedo sigma_s / sigma_t, in [0, 1]")
-    p.add_argument("--g", type=number, required=True, help="Henyey-Greenstein mean cosine, in (-1, 1)")
+def medium_args(p, required=True):
+    p.add_argument("--sigma-t", type=number, required=required, help="extinction coefficient (1/mm with camera.pixel_size_mm, else 1/px)")
+    p.add_argument("--albedo", type=number, required=required, help="single-scattering albedo sigma_s / sigma_t, in [0, 1]")
+    p.add_argument("--g", type=number, required=required, help="Henyey-Greenstein mean cosine, in (-1, 1)")
+
+
+def triple(text):
+    """``SIGMA_T,ALBEDO,G`` as three numbers."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"expected SIGMA_T,ALBEDO,G such as 0.5,0.8,0.3, got {text!r}")
+    return values
 
 
 def medium_in_px(info, sigma_t, albedo, g):

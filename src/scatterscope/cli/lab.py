@@ -6,13 +6,15 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..capture import Capture, read_capture, survey, write_capture
 from ..plan import width_study
 from ..separate import ESTIMATORS
-from ..simulate import Rig, default_geometry, simulate
+from ..simulate import Rig, default_geometry, simulate_sweep
 from ..viz import plot_width_study
 from ..store import output_folder, write_tiff
-from ._args import UsageError, medium_args, medium_in_px, number, positive_int, size
+from ._args import UsageError, medium_args, medium_in_px, number, positive_int, size, triple
 
 
 def add_parsers(sub):
@@ -20,7 +22,11 @@ def add_parsers(sub):
     i.add_argument("capture", help="capture folder (with capture.toml)")
 
     sm = sub.add_parser("simulate", help="simulate a capture folder (and its truth/) with the plane model and a realistic rig")
-    medium_args(sm)
+    medium_args(sm, required=False)
+    sw = sm.add_argument_group("a swept 3-D object instead of one medium (paper Sec. 4.2)")
+    sw.add_argument("--slice", type=triple, action="append", metavar="SIGMA_T,ALBEDO,G",
+                    help="one cross-section of the object; repeat for each (replaces --sigma-t/--albedo/--g)")
+    sw.add_argument("--slice-spacing", type=number, default=1.0, help="distance between cross-sections, mm (default 1)")
     _simulate_args(sm)
     sm.add_argument("--out", type=Path, required=True, help="output capture folder")
     sm.add_argument("--force", action="store_true", help="replace an existing output folder")
@@ -74,8 +80,11 @@ def _rig(args):
         raise UsageError(f"simulate: {exc}") from None
 
 
-def lab_plan(args, rig):
-    """The capture ``simulate`` will write: geometry from ``--like`` or ``--size``, the rig's camera."""
+def lab_plan(args, rig, slices=1):
+    """The capture ``simulate`` will write: geometry from ``--like`` or ``--size``, the rig's camera.
+
+    With ``slices > 1`` it is swept: ``slices`` stripe sets ``--slice-spacing`` mm apart.
+    """
     like = read_capture(args.like, images=False) if args.like else None
     if like is not None and args.direction is not None:
         raise UsageError("simulate: --direction conflicts with --like (the capture fixes the geometry)")
@@ -88,33 +97,42 @@ def lab_plan(args, rig):
     kind = args.kind or (like.kind if like else "stripes")
     shifts = args.shifts or (len(like.images) if like else 8)
     stem = "stripe" if kind == "stripes" else "sine"
+    prefix = [f"s{i:02d}_" for i in range(slices)] if slices > 1 else [""]
+    sets = [(tuple(args.out / f"{p}{stem}_{k:02d}.tiff" for k in range(shifts)), args.out / f"{p}full.tiff") for p in prefix]
+    sweep = None if slices == 1 else tuple((i * args.slice_spacing, *s) for i, s in enumerate(sets))
     return Capture(
         args.out, geometry, like.pixel_size_mm if like else (args.pixel_size or None),
         camera_black=rig.camera_black, saturation=None if rig.bits == 32 else rig.range,
         projector_black=rig.projector_black, height_mm=like.height_mm if like else None,
         sheet_mm=like.sheet_mm if like else None, kind=kind,
         width_px=args.width or (like.width_px if like else 4.0),
-        images=tuple(args.out / f"{stem}_{k:02d}.tiff" for k in range(shifts)), full=args.out / "full.tiff")
+        images=sets[0][0], full=sets[0][1], source="patterns" if sweep is None else "sweep", sweep=sweep)
 
 
-def write_simulation(folder, plan, sim, medium, rig, seconds):
-    """The capture folder and its ``truth/``: parameters and true images in DN above black."""
-    write_capture(folder, plan, sim.frames, sim.full)
+def write_simulation(folder, plan, sims, media, rig, seconds):
+    """The capture folder and its ``truth/``: parameters and true images in DN above black.
+
+    A swept capture's truth images are multi-page TIFFs, one page per cross-section.
+    """
+    images = {}
+    for (_, part), sim in zip(plan.slices(), sims):
+        images.update(zip(part.images, sim.frames))
+        images[part.full] = sim.full
+    write_capture(folder, plan, images)
     truth = folder / "truth"
     truth.mkdir()
-    for k, image in enumerate(sim.bounces[:6], start=1):
-        write_tiff(truth / f"bounce_{k}.tiff", image)
-    for name, image in (("single", sim.single), ("multiple", sim.multiple), ("all", sim.bounces.sum(axis=0))):
-        write_tiff(truth / f"{name}.tiff", image)
-    per_unit = plan.to_px(1.0)
-    energy = sim.bounces.sum(axis=(1, 2))
+    sim = sims[0]
+    if len(sims) == 1:
+        for k, image in enumerate(sim.bounces[:6], start=1):
+            write_tiff(truth / f"bounce_{k}.tiff", image)
+    for name in ("single", "multiple", "all"):
+        pages = [s.bounces.sum(axis=0) if name == "all" else getattr(s, name) for s in sims]
+        write_tiff(truth / f"{name}.tiff", pages[0] if len(pages) == 1 else np.stack(pages))
     record = {
         "format": "scatterscope-truth/1", "model": "plane", "phase": "paper", "unit": plan.unit,
-        **{name: getattr(medium, name) / per_unit for name in ("sigma_t", "sigma_s", "sigma_a")},
-        "albedo": medium.albedo, "g": medium.g,
-        **{f"{name}_per_px": getattr(medium, name) for name in ("sigma_t", "sigma_s", "sigma_a")},
+        **_medium_record(media[0], plan.to_px(1.0)),
         "scale_dn_per_unit_light": sim.scale, "bounces_rendered": int(sim.bounces.shape[0]),
-        "energy_per_bounce": [float(e) for e in energy / energy.sum()],
+        "energy_per_bounce": [float(e) for e in sim.bounces.sum(axis=(1, 2)) / sim.bounces.sum()],
         "rig": {**rig.__dict__},
         "patterns": {"kind": plan.kind, "width_px": plan.width_px, "shift_px": plan.shift_px,
                      "shifts": [p.shift for p in sim.patterns]},
@@ -122,7 +140,16 @@ def write_simulation(folder, plan, sim, medium, rig, seconds):
                         "single.tiff": "= bounce_1", "multiple.tiff": "all orders >= 2", "all.tiff": "all orders"},
         "seconds": round(seconds, 3),
     }
+    if plan.sweep is not None:
+        record["sweep"] = [{"position_mm": pos, **_medium_record(m, plan.to_px(1.0))} for (pos, _, _), m in zip(plan.sweep, media)]
+        record["truth_files"] = {"single.tiff, multiple.tiff, all.tiff": "one page per cross-section, in sweep order"}
     (truth / "truth.json").write_text(json.dumps(record, indent=1) + "\n")
+
+
+def _medium_record(medium, per_unit):
+    return {**{name: getattr(medium, name) / per_unit for name in ("sigma_t", "sigma_s", "sigma_a")},
+            "albedo": medium.albedo, "g": medium.g,
+            **{f"{name}_per_px": getattr(medium, name) for name in ("sigma_t", "sigma_s", "sigma_a")}}
 
 
 def plan_widths(args):
@@ -187,18 +214,30 @@ def info(args):
     print(survey_text(cap, survey(cap)))
 
 
+def _media(args):
+    """The coefficients of each cross-section: ``--slice`` values, or the one medium."""
+    given = [v is not None for v in (args.sigma_t, args.albedo, args.g)]
+    if args.slice and any(given):
+        raise UsageError("simulate: give --slice for a swept object or --sigma-t/--albedo/--g for one medium, not both")
+    if not args.slice and not all(given):
+        raise UsageError("simulate: needs --sigma-t, --albedo and --g (or --slice for each cross-section of an object)")
+    if args.slice and args.slice_spacing <= 0:
+        raise UsageError(f"simulate: --slice-spacing must be > 0 mm, got {args.slice_spacing}")
+    return args.slice or [(args.sigma_t, args.albedo, args.g)]
+
+
 def simulate_capture(args):
     rig = _rig(args)
-    plan = lab_plan(args, rig)
-    medium = medium_in_px(plan, args.sigma_t, args.albedo, args.g)
+    values = _media(args)
+    plan = lab_plan(args, rig, slices=len(values))
+    media = [medium_in_px(plan, *v) for v in values]
     try:
         start = time.perf_counter()
-        sim = simulate(medium, plan.geometry, width=plan.width_px, shifts=len(plan.images), kind=plan.kind, rig=rig)
+        sims = simulate_sweep(media, plan.geometry, width=plan.width_px, shifts=len(plan.images), kind=plan.kind, rig=rig)
     except ValueError as exc:
         raise UsageError(f"simulate: {exc}") from None
     with output_folder(args.out, force=args.force) as tmp:
-        write_simulation(tmp, plan, sim, medium, rig, seconds=time.perf_counter() - start)
-    print(f"simulated {len(sim.frames)} {plan.kind} images ({sim.bounces.shape[0]} bounces, "
-          f"scale {sim.scale:.4g} DN per unit light) into {args.out}; truth in {args.out / 'truth'}")
-
-
+        write_simulation(tmp, plan, sims, media, rig, seconds=time.perf_counter() - start)
+    where = f" at {len(sims)} cross-sections" if len(sims) > 1 else ""
+    print(f"simulated {len(sims[0].frames)} {plan.kind} images{where} ({sims[0].bounces.shape[0]} bounces, "
+          f"scale {sims[0].scale:.4g} DN per unit light) into {args.out}; truth in {args.out / 'truth'}")

@@ -1,4 +1,4 @@
-"""``scatterscope separate``: single and multiple scattering of a capture."""
+"""``scatterscope separate``: single and multiple scattering of a capture, or direct and global volumes of a swept one."""
 
 from __future__ import annotations
 
@@ -36,20 +36,40 @@ def write_separation(folder, sep, stem=""):
     write_tiff(folder / f"{stem}mask.tiff", _image(sep.mask).astype(np.float32))
 
 
+def write_volume(folder, seps):
+    """A swept capture: ``direct.tiff``, ``global.tiff`` and ``mask.tiff`` with one page per cross-section.
+
+    The previews put the cross-sections side by side on one common scale.
+    """
+    for name, part in (("direct", "single"), ("global", "multiple")):
+        pages = np.stack([_image(getattr(sep, part)) for sep in seps])
+        write_tiff(folder / f"{name}.tiff", pages)
+        write_png(folder / f"{name}.png", preview(np.concatenate(list(pages), axis=1)))
+    write_tiff(folder / "mask.tiff", np.stack([_image(sep.mask) for sep in seps]).astype(np.float32))
+
+
 def run_separate(args):
     cap = read_capture(args.capture)
     out = args.out or Path(f"separate-{Path(args.capture).resolve().name}")
     start = time.perf_counter()
     with output_folder(out, force=args.force) as tmp:
-        sep = separate((image for _, image, _ in cap.frames()), cap.patterns(), cap.geometry,
-                       projector_black=cap.projector_black, estimator=args.estimator)
-        write_separation(tmp, sep)
+        seps = [separate((image for _, image, _ in part.frames()), part.patterns(), part.geometry,
+                         projector_black=cap.projector_black, estimator=args.estimator) for _, part in cap.slices()]
+        if cap.sweep is None:
+            write_separation(tmp, seps[0])
+            written = "single.tiff, multiple.tiff"
+        else:
+            write_volume(tmp, seps)
+            written = f"direct.tiff, global.tiff ({len(seps)} cross-sections)"
         record = {
-            "format": "scatterscope-separation/1", "capture": str(cap.folder), "estimator": sep.estimator,
+            "format": "scatterscope-separation/1", "capture": str(cap.folder), "estimator": seps[0].estimator,
             "kind": cap.kind, "width_px": cap.width_px, "shifts": len(cap.images),
             "projector_black": cap.projector_black, "channels": cap.channels,
-            "masked_pixels": int(sep.mask.any(axis=-1).sum()), "seconds": round(time.perf_counter() - start, 3),
+            "masked_pixels": int(sum(sep.mask.any(axis=-1).sum() for sep in seps)),
+            "seconds": round(time.perf_counter() - start, 3),
         }
+        if cap.sweep is not None:
+            record["positions_mm"] = [pos for pos, _, _ in cap.sweep]
         (tmp / "separation.json").write_text(json.dumps(record, indent=1) + "\n")
-    print(f"separated {len(cap.images)} {cap.kind} images ({sep.estimator}) into {out}: single.tiff, multiple.tiff, "
+    print(f"separated {len(cap.images)} {cap.kind} images ({seps[0].estimator}) into {out}: {written}, "
           f"previews and mask.tiff ({record['masked_pixels']} masked pixels)")
