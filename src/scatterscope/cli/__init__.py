@@ -16,7 +16,7 @@ from ..capture import CaptureError, read_capture
 from ..patterns import PatternSet
 from ..store import OutputExistsError, output_folder, write_lightfield, write_png, write_tiff, write_toml
 from ..transport import render_bounces, render_mc
-from . import lab, separation
+from . import info, lab, separation
 from ._args import UsageError, medium_args, medium_in_px, positive_int, size
 
 EXAMPLE = "milk"
@@ -50,6 +50,7 @@ def _parser():
     pt.add_argument("--out", type=Path, required=True, help="output folder")
     pt.add_argument("--force", action="store_true", help="replace an existing output folder")
 
+    info.add_parsers(sub)
     lab.add_parsers(sub)
     separation.add_parsers(sub)
 
@@ -141,7 +142,7 @@ def cmd_demo(args):
 def main(argv=None):
     args = _parser().parse_args(argv)
     try:
-        {"render": cmd_render, "patterns": cmd_patterns, "info": lab.info, "simulate": lab.simulate_capture, "plan": lab.plan_widths,
+        {"render": cmd_render, "patterns": cmd_patterns, "info": info.info, "simulate": lab.simulate_capture, "plan": lab.plan_widths,
          "separate": separation.run_separate,
          "demo": cmd_demo}[args.command](args)
     except (UsageError, CaptureError, OutputExistsError) as exc:

@@ -1,4 +1,4 @@
-"""The virtual lab and capture checks: ``scatterscope simulate``, ``plan`` and ``info``."""
+"""The virtual lab: ``scatterscope simulate`` and ``scatterscope plan``."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture import Capture, read_capture, survey, write_capture
+from ..capture import Capture, read_capture, write_capture
 from ..plan import width_study
 from ..separate import ESTIMATORS
 from ..simulate import Rig, default_geometry, simulate_sweep
@@ -18,9 +18,6 @@ from ._args import UsageError, medium_args, medium_in_px, number, positive_int, 
 
 
 def add_parsers(sub):
-    i = sub.add_parser("info", help="check a capture folder and summarise what it holds")
-    i.add_argument("capture", help="capture folder (with capture.toml)")
-
     sm = sub.add_parser("simulate", help="simulate a capture folder (and its truth/) with the plane model and a realistic rig")
     medium_args(sm, required=False)
     sw = sm.add_argument_group("a swept 3-D object instead of one medium (paper Sec. 4.2)")
@@ -177,41 +174,6 @@ def plan_widths(args):
         print(f" {w:8g}   {e1:8.3f}   {em:8.3f}   {e:5.3f}   {b:+7.3f}{mark}")
     print(" (I1 bias < 0: blur washes the stripes out; > 0: the stripe's own multiple scattering leaks in)")
     print(f"recommended stripe width: {study.recommended:g} px; wrote plan.json and width_study.png/.svg to {args.out}")
-
-
-def survey_text(cap, sv):
-    """The summary ``info`` prints: what the capture holds and what to do about it."""
-    geo = cap.geometry
-    channels = {1: "grey", 3: "RGB"}[cap.channels]
-    lines = [
-        f"capture {cap.folder}: {len(cap.images)} {cap.kind} images (width {cap.width_px:g} px, step {cap.shift_px:g} px)"
-        + (", full image" if cap.full else ", no full image"),
-        f"  frames {cap.shape[1]} x {cap.shape[0]} px, {cap.bit_depth}-bit {cap.dtype.name}, {channels}"
-        + (f", {cap.pixel_size_mm:g} mm per pixel" if cap.pixel_size_mm else ", no pixel size (coefficients per pixel)"),
-        f"  region {list(geo.region)}, entry {[list(p) for p in geo.entry]}, direction {geo.direction_deg:g} deg, "
-        f"beam {geo.beam_width:.4g} px wide over {sv.beam_pixels} pixels",
-        f"  camera black level {cap.camera_black:g}, saturation {cap.saturation}, projector black level {cap.projector_black:g}",
-    ]
-    if cap.height_mm is not None:
-        lines.append(f"  medium height {cap.height_mm:g} mm" + (f", light sheet {list(cap.sheet_mm)} mm" if cap.sheet_mm else ""))
-    warn = []
-    for c in range(cap.channels):
-        name = ("", " (R)", " (G)", " (B)")[c + 1 if cap.channels == 3 else 0]
-        ratio = "" if sv.mean_over_full is None else f", pattern mean / full {sv.mean_over_full[c]:.3f} (expected {(1 + cap.projector_black) / 2:.3f})"
-        lines.append(f"  channel {c}{name}: peak {sv.peak[c]:g}, {sv.dark[c]} dark and {sv.saturated[c]} saturated pixels, "
-                     f"stripe contrast {sv.contrast[c]:.3f}{ratio}")
-        if sv.saturated[c]:
-            warn.append(f"channel {c}: {sv.saturated[c]} pixels saturated; they are masked; lower the exposure to use them")
-        if not sv.contrast[c] > 0.1:
-            warn.append(f"channel {c}: stripe contrast {sv.contrast[c]:.3f} is low; widen the stripes or refocus the projector")
-        if sv.mean_over_full is not None and abs(sv.mean_over_full[c] - (1 + cap.projector_black) / 2) > 0.05:
-            warn.append(f"channel {c}: pattern images do not average to half the full image; check the order, exposure or light.black_level")
-    return "\n".join(lines + [f"  warning: {w}" for w in warn] + (["  ok: no problems found"] if not warn else []))
-
-
-def info(args):
-    cap = read_capture(args.capture)
-    print(survey_text(cap, survey(cap)))
 
 
 def _media(args):
