@@ -164,7 +164,12 @@ def test_render_reads_the_mitsuba_capture_geometry(mitsuba, tmp_path, capsys):
     assert ours == pytest.approx(theirs, rel=1e-3)
 
 
-def test_demo_runs(tmp_path, capsys):
+def test_demo_simulates_analyses_and_compares_with_truth(tmp_path, capsys):
     code, stdout, _ = run(capsys, "demo", "--out", tmp_path / "demo")
-    assert code == 0 and "solver vs MC" in stdout
-    assert (tmp_path / "demo" / "bounce_6.tiff").is_file()
+    assert code == 0 and "truth" in stdout and "naive (paper)" in stdout
+    assert (tmp_path / "demo" / "analysis" / "result.json").is_file()
+    assert (tmp_path / "demo" / "capture" / "truth" / "truth.json").is_file()
+    g = json.loads((tmp_path / "demo" / "analysis" / "result.json").read_text())["channels"][0]["g"]
+    assert g == pytest.approx(0.3, abs=0.02)  # measured 0.3025 (the 80 x 60 default capture, noise and blur)
+    code, _, err = run(capsys, "demo", "--out", tmp_path / "demo")
+    assert code == 2 and "--force" in err

@@ -29,6 +29,7 @@ Everything streams: an iterable of images is reduced to a few per-pixel sums.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -56,6 +57,7 @@ class Separation:
     estimator: str
 
 
+@lru_cache(maxsize=256)
 def footprint_response(geometry, pattern, samples=8, table=512):
     """Lit fraction ``r`` of every pixel's footprint under ``pattern``, (rows, cols).
 
@@ -80,6 +82,7 @@ def footprint_response(geometry, pattern, samples=8, table=512):
     on_beam = (points >= 0.0) & (points <= length)
     lit = (pattern.irradiance(points) * on_beam).sum(axis=1)
     r[edge] = np.where(on_beam.any(axis=1), lit / np.maximum(on_beam.sum(axis=1), 1), 0.0)
+    r.flags.writeable = False  # cached: shared by every call with this geometry and pattern
     return r
 
 

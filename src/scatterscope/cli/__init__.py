@@ -3,23 +3,25 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import sys
 import time
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from .. import __version__
 from ..capture import CaptureError, read_capture
+from ..fit import AnalysisError
 from ..patterns import PatternSet
 from ..store import OutputExistsError, output_folder, write_lightfield, write_png, write_tiff, write_toml
+from ..report import summary_text
 from ..transport import render_bounces, render_mc
-from . import info, lab, separation
+from . import analysis, info, lab, separation
 from ._args import UsageError, medium_args, medium_in_px, positive_int, size
 
-EXAMPLE = "milk"
 DEMO_MEDIUM = {"sigma_t": 0.5, "albedo": 0.8, "g": 0.3}
 
 
@@ -53,8 +55,9 @@ def _parser():
     info.add_parsers(sub)
     lab.add_parsers(sub)
     separation.add_parsers(sub)
+    analysis.add_parsers(sub)
 
-    d = sub.add_parser("demo", help="render the built-in example and check the solver against the Monte Carlo")
+    d = sub.add_parser("demo", help="simulate the built-in milk-like capture, analyse it, and compare with the truth")
     d.add_argument("--out", type=Path, default=Path("demo-out"), help="output folder (default demo-out)")
     d.add_argument("--force", action="store_true", help="replace an existing output folder")
     return p
@@ -121,33 +124,37 @@ def cmd_patterns(args):
 
 
 def cmd_demo(args):
-    with resources.as_file(resources.files("scatterscope") / "examples" / EXAMPLE) as folder:
-        info = read_capture(folder, images=False)
-    medium = medium_in_px(info, **DEMO_MEDIUM)
-    ns = argparse.Namespace(method="solver", bounces=6, phase="paper", angles=64, supersample=2)
-    print(f"scatterscope demo: plane model of a milk-like medium, sigma_t {DEMO_MEDIUM['sigma_t']}/mm, "
-          f"albedo {medium.albedo}, g {medium.g}, {info.geometry.nx} x {info.geometry.ny} px")
-    with output_folder(args.out, force=args.force) as tmp:
-        summary, images = _render(info, medium, ns, tmp)
-        mc = render_mc(medium, info.geometry, bounces=6, photons=2_000_000, seed=1)
-    total = images.sum()
-    print(f"solver: {summary['seconds']} s for 6 bounces (a fresh install compiles first); Monte Carlo check: {mc.seconds:.1f} s, {mc.photons:.0e} photons")
-    print(" k   share of I   solver vs MC (rel. L2)   MC noise")
-    for k in range(6):
-        err = np.linalg.norm(images[k] - mc.images[k]) / np.linalg.norm(mc.images[k])
-        print(f" {k + 1}   {images[k].sum() / total:10.3f}   {err:22.4f}   {mc.noise()[k]:8.4f}")
-    print(f"wrote bounce_1..6.tiff, lightfield.h5 and render.json to {args.out}")
+    """Simulate the built-in milk-like capture, analyse it, and compare with the truth."""
+    out = args.out
+    if out.exists() and not args.force:
+        raise OutputExistsError(f"{out}: output exists; use --force to replace it")
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"scatterscope demo: a simulated capture of a milk-like medium (sigma_t {DEMO_MEDIUM['sigma_t']}/mm, "
+          f"albedo {DEMO_MEDIUM['albedo']}, g {DEMO_MEDIUM['g']}; 80 x 60 px of 0.5 mm, 4-px stripes, 8 shifts, "
+          "projector blur and black level, camera noise), analysed as a capture from the lab (a fresh install compiles first)")
+    medium = [f"--{k.replace('_', '-')}={v}" for k, v in DEMO_MEDIUM.items()]
+    quiet = io.StringIO()
+    with contextlib.redirect_stdout(quiet):
+        lab.simulate_capture(_parser().parse_args(["simulate", *medium, "--out", str(out / "capture"), "--force"]))
+        record = analysis.run_analyze(_parser().parse_args(["analyze", str(out / "capture"), "--out", str(out / "analysis"), "--force"]))
+    truth = json.loads((out / "capture" / "truth" / "truth.json").read_text())
+    print(summary_text(record, truth=truth))
+    print(f"\nthe capture: {out / 'capture'} (its truth in truth/); the analysis: {out / 'analysis'} "
+          "(result.json, single/multiple.tiff, bounce_k.tiff, lightfield.h5)")
 
 
 def main(argv=None):
     args = _parser().parse_args(argv)
     try:
         {"render": cmd_render, "patterns": cmd_patterns, "info": info.info, "simulate": lab.simulate_capture, "plan": lab.plan_widths,
-         "separate": separation.run_separate,
+         "separate": separation.run_separate, "analyze": analysis.run_analyze,
          "demo": cmd_demo}[args.command](args)
     except (UsageError, CaptureError, OutputExistsError) as exc:
         print(f"scatterscope: error: {exc}", file=sys.stderr)
         return 2
+    except AnalysisError as exc:
+        print(f"scatterscope: cannot analyse: {exc} (--force writes the results anyway)", file=sys.stderr)
+        return 3
     return 0
 
 

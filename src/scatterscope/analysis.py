@@ -1,0 +1,163 @@
+"""The whole analysis of a capture (paper Fig. 13): separate, fit, decompose, per channel.
+
+``analyze`` takes a ``Capture`` and returns a ``Result``: for each colour
+channel the corrected estimate (the forward model of the separation fitted
+to it), the paper's naive estimate beside it, the attenuation fit of
+Eq. (9), and the decomposition of Eq. (11) into bounce images and light
+fields for the fitted medium. Coefficients are 1/px inside; ``Result``
+converts to the capture's unit.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .fit import AnalysisError, CaptureModel, attenuation, entry_pixels, estimate_blur, fit_corrected, fit_naive
+from .medium import Medium
+from .separate import separate
+from .transport import render_bounces
+
+__all__ = ["ChannelResult", "Result", "analyze"]
+
+
+@dataclass(frozen=True, eq=False)
+class ChannelResult:
+    """One colour channel: estimates, the separation they were fitted to, and the decomposition.
+
+    Attributes
+    ----------
+    estimate, naive : Estimate
+        Corrected (main) and the paper's Eqs. (9)-(10) on the separated images; 1/px.
+    attenuation : Attenuation
+        Eq. (9) on ``I1``.
+    single, multiple : ndarray
+        The separated ``I1`` and ``IM`` (camera frame, NaN where masked).
+    bounces : Bounces
+        The fitted medium rendered under full illumination, with light fields.
+    diagnostics : list of str
+        What was doubtful (empty when all checks passed).
+    """
+
+    estimate: object
+    naive: object
+    attenuation: object
+    single: np.ndarray
+    multiple: np.ndarray
+    bounces: object
+    diagnostics: list
+
+    def bounce_images(self):
+        """Per-bounce images ``c sigma_s^k I_k^(g)`` in the capture's units, (K, rows, cols) (Eq. 11)."""
+        e = self.estimate
+        return e.c * self.bounces.geometry.embed(self.bounces.images(e.sigma_s))
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """The analysis of a capture.
+
+    Attributes
+    ----------
+    channels : list of ChannelResult
+    unit : {"1/mm", "1/px"}
+    px_per_unit : float
+        ``coefficient [1/px] = coefficient [unit] * px_per_unit`` (the pixel size in mm, or 1).
+    estimator : str
+        The separation estimator used.
+    seconds : dict
+        Time per stage.
+    """
+
+    channels: list
+    unit: str
+    px_per_unit: float
+    estimator: str
+    seconds: dict
+
+
+def _bounce_count(medium, geometry, tol=1e-4):
+    """Bounces until one holds at most ``tol`` of the light, for a generous guess of the medium."""
+    return render_bounces(medium, geometry, bounces=200, tol=tol, supersample=1, n_angles=32).n_bounces + 2
+
+
+def _channel(single, multiple, samples, geometry, patterns, estimator, blur, quantum, strict, progress):
+    diagnostics = []
+    fit_blur = blur is None
+    if fit_blur:
+        blur = estimate_blur(samples, patterns, geometry, entry_pixels(geometry))
+        if blur is None:
+            fit_blur, blur = False, 0.0
+            diagnostics.append("the projector's blur cannot be told from this pattern (too few shifts per period); "
+                               "assumed 0 px (give --blur if it is known)")
+    att = attenuation(single, geometry, quantum=quantum, strict=strict, diagnostics=diagnostics)
+    count = _bounce_count(Medium(att.sigma_t, 0.95, 0.5), geometry)
+    full = CaptureModel(geometry, patterns, estimator, count)
+    search = CaptureModel(geometry, patterns, estimator, count, supersample=1, n_angles=32)
+    progress(0.1, "naive fit (paper Eqs. 9-10)")
+    naive = fit_naive(single, multiple, att.sigma_t, full)
+    progress(0.2, "fitting the modelled separation")
+    estimate = fit_corrected(single, multiple, full, naive, blur=blur, fit_blur=fit_blur, search=search, progress=progress)
+    if estimate.sigma_s >= 0.999 * estimate.sigma_t:
+        diagnostics.append(f"sigma_s reached its bound sigma_t (albedo {estimate.albedo:.4f}): the fit wants a medium that absorbs nothing")
+    if abs(estimate.g) >= 0.949:
+        diagnostics.append(f"g reached its bound ({estimate.g:.3f})")
+    progress(0.9, "rendering the decomposition")
+    medium = Medium(estimate.sigma_t, estimate.albedo, estimate.g)
+    bounces = render_bounces(medium, geometry, bounces=count, lightfields=True)
+    return ChannelResult(estimate, naive, att, single, multiple, bounces, diagnostics)
+
+
+def analyze(capture, *, estimator="fit", blur=None, strict=True, progress=None):
+    """Analyse every channel of ``capture`` (paper Sec. 5, with the separation modelled).
+
+    Parameters
+    ----------
+    capture : Capture
+    estimator : {"fit", "minmax"}
+        Separation estimator; ``fit`` has no noise bias, ``minmax`` is the paper's.
+    blur : float, optional
+        The projector's blur across the stripes (px along the entry), if
+        known; by default it is estimated from the capture and fitted.
+    strict : bool
+        Raise ``AnalysisError`` on a failed check (paper Sec. 7); with
+        ``False`` the check is recorded in ``diagnostics`` and the fit goes on.
+    progress : callable(fraction, message), optional
+
+    Returns
+    -------
+    Result
+    """
+    if capture.sweep is not None:
+        raise AnalysisError("a swept capture holds an inhomogeneous object: separate it (scatterscope separate); "
+                            "the analysis fits one homogeneous medium")
+    progress = progress or (lambda fraction, message: None)
+    patterns = capture.patterns()
+    start = time.perf_counter()
+    progress(0.0, "separating")
+    near = entry_pixels(capture.geometry)
+    samples = []
+
+    def frames():
+        for _, image, _ in capture.frames():
+            samples.append(image[near])  # (pixels, channels), kept for the blur estimate
+            yield image
+
+    sep = separate(frames(), patterns, capture.geometry, projector_black=capture.projector_black, estimator=estimator)
+    samples = np.stack(samples)
+    seconds = {"separate": time.perf_counter() - start}
+    channels = []
+    for c in range(capture.channels):
+        t = time.perf_counter()
+
+        def report(fraction, message, c=c):
+            progress((c + fraction) / capture.channels, f"channel {c}: {message}")
+
+        channels.append(_channel(sep.single[..., c].astype(float), sep.multiple[..., c].astype(float),
+                                 samples[..., c], capture.geometry, patterns, estimator, blur,
+                                 0.0 if capture.dtype.kind == "f" else 1.0, strict, report))
+        seconds[f"channel {c}"] = time.perf_counter() - t
+    progress(1.0, "done")
+    return Result(channels, capture.unit, capture.to_px(1.0), estimator, seconds)

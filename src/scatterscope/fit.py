@@ -1,0 +1,476 @@
+"""Estimating the medium from separated images (paper Sec. 5, Fig. 13; Eqs. 9-10).
+
+Two estimates are made of each channel:
+
+- ``naive``: the paper's pipeline. ``sigma_t`` from the decay of ``I1``
+  (Eq. 9), then ``g`` and ``sigma_s`` so that ``sum_k sigma_s^(k-1) I_k^(g)``
+  matches ``IM`` (Eq. 10), the scale fixed by ``I1``. It takes the separated
+  images for the pure components, which they are not: the multiple
+  scattering of a pixel's own stripe leaks into ``Imax - Imin``.
+- ``corrected`` (the main one): the forward model renders the capture
+  itself, every pattern image, bounce by bounce at ``sigma_s = 1``; the
+  same separation estimator is applied to the modelled images
+  (``separate.separate``), and ``sigma_t``, ``g``, ``sigma_s`` and the scale
+  ``c`` are fitted so that the modelled separation matches the measured one.
+  ``sigma_s`` still only weights the bounces (Sec. 5.3), so the search
+  renders only over ``(sigma_t, g)``.
+
+Lengths are pixels and coefficients 1/px throughout; images are camera frames.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy import optimize
+
+from .separate import footprint_response, separate
+from .transport import render_bounces
+
+__all__ = ["AnalysisError", "Attenuation", "Estimate", "CaptureModel", "attenuation", "fit_naive", "fit_corrected",
+           "fit_weights", "estimate_blur", "entry_pixels"]
+
+Z95 = 1.959963984540054
+
+
+class AnalysisError(ValueError):
+    """The capture cannot be analysed as asked; the message gives the number that failed."""
+
+
+@dataclass(frozen=True)
+class Attenuation:
+    """The fit of Eq. (9), ``s(d) = c exp(-sigma_t d)``, to ``I1`` along the rays.
+
+    Attributes
+    ----------
+    sigma_t, sigma_t_ci : float, (float, float)
+        Extinction coefficient (1/px) and its 95 % interval.
+    c : float
+        Scale of the exponential.
+    residual : float
+        Weighted relative misfit over the pixels used, ``sqrt(sum w (model - I1)^2 / sum w I1^2)``.
+    distance, profile, count : ndarray
+        The profile ``s(d)``: mean ``I1`` in 1-px bins of distance ``d`` from
+        the entry (px), and the pixels in each bin.
+    pixels : ndarray of shape (n, 2)
+        ``(row, col)`` of every pixel used; ``weights`` their weights.
+    """
+
+    sigma_t: float
+    sigma_t_ci: tuple
+    c: float
+    residual: float
+    distance: np.ndarray
+    profile: np.ndarray
+    count: np.ndarray
+    pixels: np.ndarray
+    weights: np.ndarray
+
+
+def _noise_floor(image, geometry):
+    """What ``I1`` holds where no direct light falls: the larger of its robust spread and its RMS there.
+
+    The RMS also catches quantised images, whose spread is zero when most
+    values are one level.
+    """
+    away = ~geometry.beam_mask() & np.isfinite(image)
+    values = image[away] if away.sum() >= 20 else image[np.isfinite(image)]
+    if not values.size:
+        return 0.0
+    spread = 1.4826 * float(np.median(np.abs(values - np.median(values))))
+    return max(spread, float(np.sqrt(np.mean(values**2))))
+
+
+def _profile_pixels(single, geometry, margin):
+    """Pixels on the beam, ``margin`` px clear of its edges and of the walls, with their distance from the entry."""
+    u, d = geometry.entry_coordinates()
+    rows, cols = np.indices(single.shape)
+    x0, y0, x1, y1 = geometry.region
+    clear = ((cols + 0.5 > x0 + margin) & (cols + 0.5 < x1 - margin)
+             & (rows + 0.5 > y0 + margin) & (rows + 0.5 < y1 - margin))
+    keep = geometry.beam_mask() & clear & (u >= margin) & (u <= geometry.entry_length - margin) & np.isfinite(single)
+    return keep, d
+
+
+def attenuation(single, geometry, *, margin=1.0, snr=3.0, quantum=0.0, strict=True, diagnostics=None):
+    """Fit Eq. (9) to ``I1`` (a camera frame) robustly.
+
+    Pixels used: on the beam, at least ``margin`` px from its edges and the
+    walls, not masked, and above ``snr`` times the noise floor (the spread of
+    ``I1`` off the beam, and at least ``quantum``, the camera's step: 1 for
+    integer images). The fit is weighted least squares of the pixel
+    values with a soft-L1 loss (outliers count linearly), weights
+    ``1 / (I1 + floor)`` (shot-noise-like); the interval comes from the
+    Jacobian and the residual scatter.
+
+    Raises
+    ------
+    AnalysisError
+        When the beam crosses too little of the medium, ``I1`` has too
+        little signal, or it is too weak to fit beyond the entry (a medium
+        too dense, paper Sec. 7). With ``strict=False`` these are appended
+        to ``diagnostics`` instead, and only a fit that cannot be made raises.
+    """
+    def check(ok, message):
+        if ok:
+            return
+        if strict or diagnostics is None:
+            raise AnalysisError(message)
+        diagnostics.append(message)
+
+    keep, d = _profile_pixels(single, geometry, margin)
+    span = float(d[keep].max()) if keep.any() else 0.0
+    check(span >= 4.0, f"the beam crosses only {span:.1f} px of the medium clear of the walls; at least 4 px are needed")
+    floor = max(_noise_floor(single, geometry), quantum, 1e-12 * float(np.nanmax(np.abs(single))))
+    peak = float(np.nanmax(single[keep])) if keep.any() else 0.0
+    check(peak >= 10.0 * floor, f"too little signal: I1 peaks at {peak / floor:.1f} times its noise floor; at least 10 is needed")
+    bright = keep & (single > snr * floor)
+    depth = float(d[bright].max() - d[bright].min()) if bright.any() else 0.0
+    check(depth >= 3.0, f"I1 falls to {snr:g} times its noise floor within {depth:.1f} px of the entry: "
+                        "the medium is too dense to fit sigma_t (at least 3 px of decay are needed)")
+    keep = bright if np.count_nonzero(bright) >= 3 else keep
+    if np.count_nonzero(keep) < 3:
+        raise AnalysisError(f"only {np.count_nonzero(keep)} pixels of I1 to fit Eq. (9); at least 3 are needed")
+    dist, value = d[keep], single[keep].astype(float)
+    weight = 1.0 / (np.abs(value) + floor)
+    positive = value > 0
+    start = [max(float(value.max()), 1e-300), 0.1]
+    if np.count_nonzero(positive) >= 2 and np.ptp(dist[positive]) > 0:
+        slope, intercept = np.polyfit(dist[positive], np.log(value[positive]), 1, w=np.sqrt(value[positive]))
+        start = [math.exp(intercept), max(-slope, 1e-6)]
+
+    def residual(p):
+        return np.sqrt(weight) * (p[0] * np.exp(-p[1] * dist) - value) / math.sqrt(max(abs(value.mean()), 1e-300))
+
+    fit = optimize.least_squares(residual, start, loss="soft_l1",
+                                 f_scale=3.0, bounds=([0, 0], [np.inf, np.inf]))
+    cov = _covariance(fit.jac, fit.fun, 2)
+    err = Z95 * math.sqrt(max(cov[1, 1], 0.0))
+    bins = np.floor(dist).astype(int)
+    count = np.bincount(bins)
+    used = count > 0
+    profile = np.bincount(bins, value)[used] / count[used]
+    misfit = fit.x[0] * np.exp(-fit.x[1] * dist) - value
+    return Attenuation(float(fit.x[1]), (float(fit.x[1] - err), float(fit.x[1] + err)), float(fit.x[0]),
+                       float(np.sqrt(np.sum(weight * misfit**2) / np.sum(weight * value**2))),
+                       np.nonzero(used)[0] + 0.5, profile, count[used], np.argwhere(keep), weight)
+
+
+def _covariance(jac, res, n_params):
+    """``s^2 (J^T J)^-1`` with ``s^2`` the residual variance per degree of freedom."""
+    jac = np.asarray(jac)
+    dof = max(res.size - n_params, 1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.linalg.pinv(jac.T @ jac) * float(res @ res) / dof
+
+
+def fit_weights(image, relative_floor=0.02):
+    """Weights of a relative least-squares fit: ``1 / (|I| + floor)^2``, zero where masked."""
+    finite = np.isfinite(image)
+    floor = relative_floor * float(np.nanmax(np.abs(image))) if finite.any() else 1.0
+    return np.where(finite, 1.0 / (np.abs(np.nan_to_num(image)) + floor) ** 2, 0.0)
+
+
+PARAMS = ("sigma_t", "sigma_s", "g", "c", "blur")
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Medium parameters fitted to one channel (coefficients 1/px).
+
+    ``cov`` is the covariance of ``(sigma_t, sigma_s, g, c, blur)`` (NaN
+    where not estimated; ``blur`` is the projector's, px along the entry).
+    The residuals are correlated between pixels, so the intervals are a
+    lower bound on the true uncertainty.
+    """
+
+    sigma_t: float
+    sigma_s: float
+    g: float
+    c: float
+    residual: float
+    bounces: int
+    blur: float = 0.0
+    cov: np.ndarray = field(default_factory=lambda: np.full((5, 5), np.nan))
+
+    @property
+    def albedo(self):
+        return self.sigma_s / self.sigma_t
+
+    @property
+    def sigma_a(self):
+        return self.sigma_t - self.sigma_s
+
+    def interval(self, name):
+        """95 % interval of a parameter of ``PARAMS``, ``sigma_a`` or ``albedo`` (delta method)."""
+        grad = np.zeros(5)
+        if name in PARAMS:
+            grad[PARAMS.index(name)] = 1.0
+        elif name == "sigma_a":
+            grad[:2] = 1.0, -1.0
+        else:
+            grad[:2] = -self.sigma_s / self.sigma_t**2, 1.0 / self.sigma_t
+        half = Z95 * math.sqrt(max(float(grad @ self.cov @ grad), 0.0))
+        value = getattr(self, name)
+        return (value - half, value + half)
+
+
+class CaptureModel:
+    """The forward model of a capture: per-pattern bounce images at ``sigma_s = 1``, and their separation.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    patterns : list of Pattern
+        What each image lit, as the separation estimator assumes it.
+    estimator : str
+        The separation estimator the measured images went through.
+    bounces : int
+        Bounce images rendered per pattern.
+    supersample, n_angles
+        Solver resolution.
+    """
+
+    def __init__(self, geometry, patterns, estimator, bounces, supersample=2, n_angles=64):
+        self.geometry, self.patterns, self.estimator = geometry, list(patterns), estimator
+        self.bounces, self.supersample, self.n_angles = int(bounces), supersample, n_angles
+        self._cache = {}
+        self.renders = 0
+
+    def unit_images(self, sigma_t, g, pattern=None):
+        """Bounce images ``I_k / sigma_s^k`` (K, rows, cols) under ``pattern`` (all rays lit by default)."""
+        b = render_bounces(sigma_t, self.geometry, g=g, bounces=self.bounces, pattern=pattern,
+                           supersample=self.supersample, n_angles=self.n_angles)
+        self.renders += 1
+        return self.geometry.embed(b.unit_images)
+
+    def pattern_images(self, sigma_t, g, blur):
+        """``(N, K, rows, cols)``: every pattern's unit bounce images, projected with ``blur`` (cached)."""
+        key = (float(sigma_t), float(g), float(blur))
+        if key not in self._cache:
+            if len(self._cache) > 12:
+                self._cache.clear()
+            self._cache[key] = np.stack([self.unit_images(sigma_t, g, replace(p, blur=max(blur, 0.0)))
+                                         for p in self.patterns])
+        return self._cache[key]
+
+    def separated(self, sigma_t, g, sigma_s, blur=0.0):
+        """The modelled ``(I1, IM)`` of the separation, per unit scale ``c``."""
+        weights = float(sigma_s) ** np.arange(1, self.bounces + 1)
+        images = np.tensordot(self.pattern_images(sigma_t, g, blur), weights, axes=([1], [0]))
+        sep = separate((im[..., None] for im in images), self.patterns, self.geometry, estimator=self.estimator)
+        return sep.single[..., 0].astype(float), sep.multiple[..., 0].astype(float)
+
+
+def _scaled_residual(models, data, weights):
+    """Best common scale ``c`` of the models for the data (linear least squares) and the weighted residual."""
+    num = sum(float(np.sum(w * d * m)) for m, d, w in zip(models, data, weights))
+    den = sum(float(np.sum(w * m * m)) for m, w in zip(models, weights))
+    c = num / den if den > 0 else 0.0
+    return c, _residual(models, data, weights, c)
+
+
+def _residual(models, data, weights, c):
+    return np.concatenate([(np.sqrt(w) * (c * m - np.nan_to_num(d))).ravel() for m, d, w in zip(models, data, weights)])
+
+
+class _Objective:
+    """The weighted misfit of the modelled separation, ``c`` always at its best."""
+
+    def __init__(self, model, single, multiple, blur):
+        self.model, self.blur = model, blur
+        self.data = (single, multiple)
+        self.weights = (fit_weights(single), fit_weights(multiple))
+
+    def at(self, sigma_t, g, sigma_s, blur):
+        return _scaled_residual(self.model.separated(sigma_t, g, sigma_s, blur), self.data, self.weights)
+
+    def best_sigma_s(self, sigma_t, g):
+        """``sigma_s <= sigma_t`` minimising the misfit: a weighting only, no rendering (Sec. 5.3)."""
+        result = optimize.minimize_scalar(lambda s: float(np.sum(self.at(sigma_t, g, s, self.blur)[1] ** 2)),
+                                          bounds=(1e-6 * sigma_t, sigma_t), method="bounded",
+                                          options={"xatol": 1e-6 * sigma_t})
+        return float(result.x), float(result.fun)
+
+    def __call__(self, x):
+        return self.best_sigma_s(math.exp(x[0]), x[1])[1]
+
+    def theta_residual(self, theta):
+        sigma_t, sigma_s, g, c, blur = theta
+        return _residual(self.model.separated(sigma_t, g, sigma_s, blur), self.data, self.weights, c)
+
+
+def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, search=None, progress=None):
+    """Fit the modelled separation to the measured ``(I1, IM)``.
+
+    A Nelder-Mead search over ``(log sigma_t, g)`` (``sigma_s`` and ``c``
+    optimal inside, the projector blur held at ``blur``) on the cheaper
+    ``search`` model, then one Gauss-Newton step of all five parameters
+    ``(sigma_t, sigma_s, g, c, blur)`` on the full model, whose Jacobian also
+    gives the intervals.
+
+    Parameters
+    ----------
+    single, multiple : ndarray
+        Measured separation, camera frames (NaN where masked).
+    model : CaptureModel
+        The forward model at the final resolution.
+    start : Estimate
+        Where to start (the naive estimate).
+    blur : float
+        First guess of the projector's blur, px (``estimate_blur``).
+    fit_blur : bool
+        Whether the Gauss-Newton step may change the blur (not when it is
+        known, or not identifiable from the capture).
+    search : CaptureModel, optional
+
+    Returns
+    -------
+    Estimate
+    """
+    coarse = _Objective(search or model, single, multiple, blur)
+    x0 = [math.log(start.sigma_t), float(np.clip(start.g, -0.9, 0.9))]
+    simplex = [x0, [x0[0] + 0.1, x0[1]], [x0[0], x0[1] + (0.1 if x0[1] < 0.8 else -0.1)]]
+    f0 = coarse(x0)
+    result = optimize.minimize(coarse, x0, method="Nelder-Mead", bounds=[(None, None), (-0.95, 0.95)],
+                               options={"initial_simplex": simplex, "xatol": 2e-3, "fatol": 1e-4 * f0, "maxfev": 60})
+    if progress:
+        progress(0.8, "refining at full resolution")
+    sigma_t, g = math.exp(result.x[0]), float(result.x[1])
+    fine = _Objective(model, single, multiple, blur)
+    sigma_s = min(fine.best_sigma_s(sigma_t, g)[0], sigma_t)
+    theta = np.array([sigma_t, sigma_s, g, fine.at(sigma_t, g, sigma_s, blur)[0], blur])
+    theta, jac, res = _gauss_newton(fine, theta, fit_blur)
+    cov = np.full((5, 5), np.nan)
+    cov[:jac.shape[1], :jac.shape[1]] = _covariance(jac, res, jac.shape[1])
+    return Estimate(*(float(v) for v in theta[:4]), _relative_rms(res, fine), model.bounces, float(theta[4]), cov)
+
+
+def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
+    """Gauss-Newton steps from ``theta`` while they lower the misfit by ``rtol``.
+
+    Returns the parameters, the Jacobian at the last linearisation point and the residual.
+    """
+    jac, res = _jacobian(objective, theta)
+    for _ in range(steps):
+        used = jac if fit_blur else jac[:, :4]
+        step = np.linalg.lstsq(used, -res, rcond=None)[0]
+        trial = _bounded(theta + np.append(step, [0.0] * (5 - step.size)))
+        trial[3] = objective.at(trial[0], trial[2], trial[1], trial[4])[0]
+        trial_res = objective.theta_residual(trial)
+        if float(trial_res @ trial_res) >= (1.0 - rtol) * float(res @ res):
+            if float(trial_res @ trial_res) < float(res @ res):
+                theta, res = trial, trial_res
+            break
+        theta = trial
+        jac, res = _jacobian(objective, theta)
+    return theta, (jac if fit_blur else jac[:, :4]), res
+
+
+def _bounded(theta):
+    """Keep ``0 < sigma_s <= sigma_t``, ``|g| <= 0.95`` and ``blur >= 0``."""
+    theta = theta.copy()
+    theta[0] = max(theta[0], 1e-9)
+    theta[1] = min(max(theta[1], 1e-9), theta[0])
+    theta[2] = float(np.clip(theta[2], -0.95, 0.95))
+    theta[4] = max(theta[4], 0.0)
+    return theta
+
+
+def _relative_rms(res, objective):
+    """RMS of the weighted residual, per unit weight: a relative misfit."""
+    n = sum(int(np.count_nonzero(w)) for w in objective.weights)
+    return float(np.sqrt(res @ res / max(n, 1)))
+
+
+def _jacobian(objective, theta):
+    """Residual and its Jacobian in ``(sigma_t, sigma_s, g, c, blur)``: central differences, ``c`` analytic."""
+    base = objective.theta_residual(theta)
+    steps = (0.01 * theta[0], 0.01 * theta[1], 0.01, None, 0.05)
+    cols = []
+    for i, h in enumerate(steps):
+        if h is None:  # c enters linearly
+            models = objective.model.separated(theta[0], theta[2], theta[1], theta[4])
+            cols.append(np.concatenate([(np.sqrt(w) * m).ravel() for m, w in zip(models, objective.weights)]))
+            continue
+        up, down = theta.copy(), theta.copy()
+        up[i] += h
+        down[i] = max(down[i] - h, 0.0) if i == 4 else down[i] - h
+        cols.append((objective.theta_residual(up) - objective.theta_residual(down)) / (up[i] - down[i]))
+    return np.stack(cols, axis=1), base
+
+
+def entry_pixels(geometry, depth=1.5, margin=2.0):
+    """Pixels within ``depth`` px of the entry along the rays, ``margin`` px clear of the beam's edges."""
+    u, d = geometry.entry_coordinates()
+    return geometry.beam_mask() & (d < depth) & (u > margin) & (u < geometry.entry_length - margin)
+
+
+def estimate_blur(samples, patterns, geometry, pixels):
+    """The projector's blur across the stripes, from the pixels next to the entry (``entry_pixels``).
+
+    There the light is mostly direct, so each pixel's response over the
+    shifts is ``m + D r_k(blur)`` with ``r_k`` the blurred pattern over its
+    footprint (``separate.footprint_response``); the blur minimising the
+    misfit of that per-pixel line fit is returned (px along the entry). With
+    few shifts per period the response has only two levels whatever the
+    blur (1-px shifts of 1- or 2-px stripes): the blur is then not
+    identifiable and ``None`` is returned.
+
+    Parameters
+    ----------
+    samples : ndarray of shape (N, n)
+        The ``n`` pixels' values in each of the ``N`` pattern images.
+    """
+    samples = samples - samples.mean(axis=0)
+
+    def misfit(blur):
+        r = np.stack([footprint_response(geometry, replace(p, blur=blur))[pixels] for p in patterns])
+        r = r - r.mean(axis=0)
+        amplitude = (r * samples).sum(axis=0) / np.maximum((r * r).sum(axis=0), 1e-300)
+        return float(np.nansum((samples - amplitude * r) ** 2))
+
+    top = patterns[0].width
+    grid = np.linspace(0.0, top, 13)
+    values = np.array([misfit(b) for b in grid])
+    if values.max() - values.min() <= 1e-6 * float(np.nansum(samples**2)):
+        return None
+    best = grid[int(np.argmin(values))]
+    step = grid[1] - grid[0]
+    result = optimize.minimize_scalar(misfit, bounds=(max(best - step, 0.0), min(best + step, top)), method="bounded",
+                                      options={"xatol": 1e-3})
+    return float(result.x) if result.fun <= values.min() else float(best)
+
+
+def fit_naive(single, multiple, sigma_t, model):
+    """The paper's Eq. (10) on the separated images, at the Eq. (9) ``sigma_t``.
+
+    ``IM`` is matched by ``a sum_{k>=2} sigma_s^(k-1) I_k^(g)`` with the
+    full-illumination unit images, ``a`` fixed by ``I1 = a I_1^(g)``; ``g`` is
+    found by bounded Brent search, ``sigma_s`` (``<= sigma_t``) inside it.
+    """
+    w1, wm = fit_weights(single), fit_weights(multiple)
+    cache = {}
+
+    def inner(g):
+        units = cache.setdefault(float(g), model.unit_images(sigma_t, g))
+        a = float(np.sum(w1 * np.nan_to_num(single) * units[0]) / np.sum(w1 * units[0] ** 2))
+        higher = units[1:]
+
+        def misfit(s):
+            m = a * np.tensordot(float(s) ** np.arange(1, len(higher) + 1), higher, axes=1)
+            return float(np.sum(wm * (m - np.nan_to_num(multiple)) ** 2))
+
+        r = optimize.minimize_scalar(misfit, bounds=(1e-6 * sigma_t, sigma_t), method="bounded",
+                                     options={"xatol": 1e-6 * sigma_t})
+        return float(r.fun), float(r.x), a
+
+    best = optimize.minimize_scalar(lambda g: inner(g)[0], bounds=(-0.9, 0.95), method="bounded",
+                                    options={"xatol": 1e-3})
+    fun, sigma_s, a = inner(best.x)
+    n = int(np.count_nonzero(wm))
+    return Estimate(float(sigma_t), sigma_s, float(best.x), a / sigma_s, float(np.sqrt(fun / max(n, 1))), model.bounces)

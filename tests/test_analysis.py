@@ -1,0 +1,118 @@
+"""The analysis (paper Sec. 5): corrected estimates against simulated truth, the naive ones beside them."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+import tifffile
+
+from scatterscope.analysis import analyze
+from scatterscope.capture import read_capture
+from scatterscope.cli import main
+
+TRUTH = {"sigma_t": 0.5, "albedo": 0.8, "g": 0.3}  # 1/mm, with 0.5 mm pixels: 0.25/px, mean free path 4 px
+MEDIUM = ["--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3"]
+IDEAL = ["--no-noise", "--bits", "32", "--blur", "0", "--projector-black", "0"]
+
+
+def simulate(tmp_path, name, *extra, medium=MEDIUM):
+    out = tmp_path / name
+    assert main(["simulate", *medium, "--size", "40x30", *extra, "--out", str(out)]) == 0
+    return out
+
+
+# Measured on noise-free 40 x 30 captures with the paper's max/min separation (relative error of
+# naive sigma_t, naive albedo, naive g - 0.3): width 1: -0.5 %, -14 %, +0.06; 2: -1.6 %, -29 %, +0.12;
+# 4: -5.5 %, -55 %, +0.21; 8: -15 %, -80 %, +0.26. The corrected fit recovers the medium at every
+# width to better than 1e-4.
+NAIVE = {1: (-0.005, -0.140, 0.058), 2: (-0.016, -0.293, 0.119), 4: (-0.055, -0.547, 0.206), 8: (-0.152, -0.804, 0.257)}
+
+
+@pytest.mark.parametrize("width", [1, 2, 4, 8])
+def test_corrected_fit_removes_the_separation_bias(tmp_path, width):
+    cap = read_capture(simulate(tmp_path, "cap", "--width", str(width), "--shifts", str(2 * width), *IDEAL))
+    ch = analyze(cap, estimator="minmax").channels[0]
+    est, naive = ch.estimate, ch.naive
+    assert est.sigma_t == pytest.approx(0.25, rel=1e-3)
+    assert est.albedo == pytest.approx(0.8, rel=1e-3)
+    assert est.g == pytest.approx(0.3, abs=2e-3)
+    want = NAIVE[width]
+    assert naive.sigma_t / 0.25 - 1 == pytest.approx(want[0], abs=0.01)
+    assert naive.albedo / 0.8 - 1 == pytest.approx(want[1], abs=0.03)
+    assert naive.g - 0.3 == pytest.approx(want[2], abs=0.03)
+
+
+def test_analyze_a_realistic_capture(tmp_path, capsys):
+    # Default rig: projector blur 0.5 px (unknown to the analysis), black level 0.01, 16 bits, shot and read noise.
+    cap = simulate(tmp_path, "cap")
+    out = tmp_path / "an"
+    assert main(["analyze", str(cap), "--out", str(out)]) == 0
+    summary = capsys.readouterr().out
+    assert "corrected" in summary and "naive (paper)" in summary
+    record = json.loads((out / "result.json").read_text())
+    assert record["format"] == "scatterscope-result/1" and record["unit"] == "1/mm"
+    ch = record["channels"][0]
+    # Measured: sigma_t 0.5006, albedo 0.7991, g 0.3008, blur 0.50 px.
+    assert ch["sigma_t"] == pytest.approx(0.5, rel=0.01) and ch["albedo"] == pytest.approx(0.8, rel=0.01)
+    assert ch["g"] == pytest.approx(0.3, abs=0.02) and ch["projector_blur_px"] == pytest.approx(0.5, abs=0.1)
+    assert ch["sigma_s"] == pytest.approx(ch["albedo"] * ch["sigma_t"]) and ch["sigma_s"] <= ch["sigma_t"]
+    lo, hi = ch["intervals_95"]["sigma_t"]
+    assert lo < ch["sigma_t"] < hi
+    assert set(ch["naive"]) >= {"sigma_t", "sigma_s", "albedo", "g"} and ch["bounces"] >= 10
+    truth = tifffile.imread(cap / "truth" / "all.tiff")
+    bounces = np.stack([tifffile.imread(out / f"bounce_{k}.tiff") for k in range(1, ch["bounces"] + 1)])
+    assert np.linalg.norm(bounces.sum(axis=0) - truth) / np.linalg.norm(truth) < 0.03  # the decomposition, Eq. 11
+    with h5py.File(out / "lightfield.h5") as f:
+        assert f["L"].shape == (ch["bounces"], 64, 30, 40) and f.attrs["scale_c"] == pytest.approx(ch["c"])
+    assert main(["analyze", str(cap), "--out", str(out)]) == 2  # no overwrite without --force
+    capsys.readouterr()
+    assert main(["analyze", str(cap), "--json", "--out", str(tmp_path / "j")]) == 0
+    assert json.loads(capsys.readouterr().out)["channels"][0]["g"] == pytest.approx(ch["g"])
+
+
+def test_colour_channels_are_analysed_each_on_its_own(tmp_path):
+    media = [("0.5", "0.8", "0.3"), ("0.3", "0.9", "0.5"), ("0.8", "0.7", "0.1")]
+    greys = [read_capture(simulate(tmp_path, f"c{i}", *IDEAL, medium=["--sigma-t", s, "--albedo", a, "--g", g]))
+             for i, (s, a, g) in enumerate(media)]
+    rgb = tmp_path / "rgb"
+    rgb.mkdir()
+    (rgb / "capture.toml").write_text((greys[0].folder / "capture.toml").read_text())
+    for path in greys[0].named_images():
+        tifffile.imwrite(rgb / path.name, np.stack([tifffile.imread(g.folder / path.name) for g in greys], axis=-1),
+                         photometric="rgb")
+    result = analyze(read_capture(rgb), estimator="minmax")
+    for ch, (s, a, g) in zip(result.channels, media):
+        assert ch.estimate.sigma_t / 0.5 == pytest.approx(float(s), rel=0.01)
+        assert ch.estimate.albedo == pytest.approx(float(a), rel=0.01)
+        assert ch.estimate.g == pytest.approx(float(g), abs=0.02)
+
+
+@pytest.mark.parametrize("extra, size, message", [
+    (["--sigma-t", "8", "--albedo", "0.8", "--g", "0.3"], "40x30", "too dense"),
+    (MEDIUM + ["--peak", "0.002", "--bits", "8"], "40x30", "too little signal"),
+    (MEDIUM, "4x30", "the beam crosses only"),
+])
+def test_unanalysable_captures_are_refused_with_the_number(tmp_path, capsys, extra, size, message):
+    cap = tmp_path / "cap"
+    assert main(["simulate", *extra, "--size", size, "--out", str(cap)]) == 0
+    capsys.readouterr()
+    assert main(["analyze", str(cap), "--out", str(tmp_path / "an")]) == 3
+    err = capsys.readouterr().err
+    assert message in err and any(ch.isdigit() for ch in err.split(message)[1][:40] + err.split(message)[0][-40:])
+    assert not (tmp_path / "an").exists()
+
+
+def test_force_goes_on_and_lists_the_failed_check(tmp_path, capsys):
+    cap = tmp_path / "cap"
+    assert main(["simulate", *MEDIUM, "--size", "40x30", "--peak", "0.004", "--bits", "8", "--out", str(cap)]) == 0
+    assert main(["analyze", str(cap), "--force", "--out", str(tmp_path / "an")]) == 0
+    record = json.loads((tmp_path / "an" / "result.json").read_text())
+    assert any("signal" in d for d in record["channels"][0]["diagnostics"])
+
+
+def test_a_swept_capture_is_not_analysed_as_one_medium(tmp_path, capsys):
+    cap = tmp_path / "sw"
+    assert main(["simulate", "--slice", "0.5,0.8,0.3", "--slice", "0.2,0.9,0.3", "--size", "20x20", "--out", str(cap)]) == 0
+    assert main(["analyze", str(cap), "--out", str(tmp_path / "an")]) == 3
+    assert "swept" in capsys.readouterr().err
