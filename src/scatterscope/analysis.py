@@ -86,12 +86,11 @@ def _bounce_count(medium, geometry, tol=1e-4):
 def _channel(single, multiple, samples, geometry, patterns, estimator, blur, quantum, strict, progress):
     diagnostics = []
     fit_blur = blur is None
+    search_blur = False
     if fit_blur:
         blur = estimate_blur(samples, patterns, geometry, entry_pixels(geometry))
-        if blur is None:
-            fit_blur, blur = False, 0.0
-            diagnostics.append("the projector's blur cannot be told from this pattern (too few shifts per period); "
-                               "assumed 0 px (give --blur if it is known)")
+        search_blur = blur is None  # too few shifts per period to see it at the entry: search it with the rest
+        blur = blur or 0.0
     att = attenuation(single, geometry, quantum=quantum, strict=strict, diagnostics=diagnostics)
     count = _bounce_count(Medium(att.sigma_t, 0.95, 0.5), geometry)
     full = CaptureModel(geometry, patterns, estimator, count)
@@ -99,7 +98,8 @@ def _channel(single, multiple, samples, geometry, patterns, estimator, blur, qua
     progress(0.1, "naive fit (paper Eqs. 9-10)")
     naive = fit_naive(single, multiple, att.sigma_t, full)
     progress(0.2, "fitting the modelled separation")
-    estimate = fit_corrected(single, multiple, full, naive, blur=blur, fit_blur=fit_blur, search=search, progress=progress)
+    estimate = fit_corrected(single, multiple, full, naive, blur=blur, fit_blur=fit_blur, search_blur=search_blur,
+                             search=search, progress=progress)
     if estimate.sigma_s >= 0.999 * estimate.sigma_t:
         diagnostics.append(f"sigma_s reached its bound sigma_t (albedo {estimate.albedo:.4f}): the fit wants a medium that absorbs nothing")
     if abs(estimate.g) >= 0.949:

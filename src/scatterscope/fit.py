@@ -297,6 +297,9 @@ class _Objective:
         return float(result.x), float(result.fun)
 
     def __call__(self, x):
+        """``x = (log sigma_t, g)``, or ``(log sigma_t, g, blur)`` when the blur is searched too."""
+        if len(x) == 3:
+            self.blur = float(x[2])
         return self.best_sigma_s(math.exp(x[0]), x[1])[1]
 
     def theta_residual(self, theta):
@@ -304,7 +307,8 @@ class _Objective:
         return _residual(self.model.separated(sigma_t, g, sigma_s, blur), self.data, self.weights, c)
 
 
-def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, search=None, progress=None):
+def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, search_blur=False, search=None,
+                  progress=None):
     """Fit the modelled separation to the measured ``(I1, IM)``.
 
     A Nelder-Mead search over ``(log sigma_t, g)`` (``sigma_s`` and ``c``
@@ -324,8 +328,9 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     blur : float
         First guess of the projector's blur, px (``estimate_blur``).
     fit_blur : bool
-        Whether the Gauss-Newton step may change the blur (not when it is
-        known, or not identifiable from the capture).
+        Whether the Gauss-Newton steps may change the blur (not when it is known).
+    search_blur : bool
+        Search the blur too (when ``estimate_blur`` could not tell it).
     search : CaptureModel, optional
 
     Returns
@@ -333,11 +338,15 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     Estimate
     """
     coarse = _Objective(search or model, single, multiple, blur)
-    x0 = [math.log(start.sigma_t), float(np.clip(start.g, -0.9, 0.9))]
-    simplex = [x0, [x0[0] + 0.1, x0[1]], [x0[0], x0[1] + (0.1 if x0[1] < 0.8 else -0.1)]]
+    x0 = [math.log(start.sigma_t), float(np.clip(start.g, -0.9, 0.9))] + ([blur] if search_blur else [])
+    simplex = [x0] + [list(np.add(x0, step)) for step in np.eye(len(x0)) * [0.1, 0.1 if x0[1] < 0.8 else -0.1, 0.3][:len(x0)]]
     f0 = coarse(x0)
-    result = optimize.minimize(coarse, x0, method="Nelder-Mead", bounds=[(None, None), (-0.95, 0.95)],
-                               options={"initial_simplex": simplex, "xatol": 2e-3, "fatol": 1e-4 * f0, "maxfev": 60})
+    bounds = [(None, None), (-0.95, 0.95), (0.0, None)][:len(x0)]
+    result = optimize.minimize(coarse, x0, method="Nelder-Mead", bounds=bounds,
+                               options={"initial_simplex": simplex, "xatol": 2e-3, "fatol": 1e-4 * f0,
+                                        "maxfev": 60 * (len(x0) - 1)})
+    if search_blur:
+        blur = float(result.x[2])
     if progress:
         progress(0.8, "refining at full resolution")
     sigma_t, g = math.exp(result.x[0]), float(result.x[1])
