@@ -1,0 +1,229 @@
+"""The finite-height slab: 3-D scattering in a tank of depth ``H``, seen from above.
+
+Coordinates: ``x, y`` as in the plane model (region-local pixels), ``z`` the
+height above the absorbing floor, up to the index-matched surface at
+``z = H`` (pixels too). The light sheet enters between heights ``z0`` and
+``z1`` with irradiance 1 per px^2 normal to the beam, travelling in the
+plane. The side walls and the floor absorb; light crossing the surface is
+gone, except what travels straight up to the camera.
+
+The image of bounce ``k`` is the radiance toward ``+z`` of the light
+scattered for the ``k``-th time, attenuated up to the surface, averaged over
+each pixel:
+
+- ``I_1`` in closed form (``slab_single``): ``sigma_s p(pi/2)
+  * integral over the pixel of exp(-sigma_t d) dA * integral over the sheet
+  of exp(-sigma_t (H - z)) dz``, with ``p`` the 3-D HG;
+- ``I_k`` by Monte Carlo (``render_slab``): photons start on the lit rays
+  at heights uniform in the sheet; every flight is a forced collision
+  (the weight takes the probability of colliding before the walls), and at
+  each collision the next-event estimate toward the camera,
+  ``w p(cos theta_z) exp(-sigma_t (H - z))``, is added to the collision's
+  order. Run at albedo 1, order ``k`` is ``sigma_t^k`` times the image at
+  ``sigma_s = 1``, so any ``sigma_s`` is a weighting (Sec. 5.3). The HG
+  directions are drawn by inverting its CDF, so with the same seed the
+  paths move smoothly with ``g`` (common random numbers).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from ..medium import Medium
+from ..phase import henyey_greenstein
+from .beam import beam_fluence
+from .montecarlo import _lit, _uniform
+
+__all__ = ["Slab", "SlabBounces", "slab_single", "render_slab"]
+
+
+@dataclass(frozen=True)
+class Slab:
+    """Depth of the tank and the lit band of heights, px.
+
+    Attributes
+    ----------
+    height : float
+        ``H``, floor to surface.
+    sheet : (float, float) or None
+        Heights ``(z0, z1)`` between which the light enters; all of ``[0, H]`` by default.
+    """
+
+    height: float
+    sheet: tuple | None = None
+
+    def __post_init__(self):
+        if not (math.isfinite(self.height) and self.height > 0):
+            raise ValueError(f"slab height must be > 0 px, got {self.height!r}")
+        z0, z1 = self.band
+        if not 0.0 <= z0 < z1 <= self.height:
+            raise ValueError(f"sheet {self.sheet!r} must satisfy 0 <= z0 < z1 <= height = {self.height:g}")
+
+    @property
+    def band(self):
+        return (0.0, float(self.height)) if self.sheet is None else (float(self.sheet[0]), float(self.sheet[1]))
+
+    def escape_depth(self, sigma_t):
+        """``integral over the sheet of exp(-sigma_t (H - z)) dz``, px: light sent up from the sheet that reaches the surface."""
+        z0, z1 = self.band
+        return (math.exp(-sigma_t * (self.height - z1)) - math.exp(-sigma_t * (self.height - z0))) / sigma_t
+
+
+def slab_single(medium, geometry, slab, *, pattern=None):
+    """``I_1`` of the slab in closed form, region-local (ny, nx); radiance per unit irradiance."""
+    fluence = beam_fluence(geometry, medium.sigma_t, pattern=pattern)
+    return medium.sigma_s * float(henyey_greenstein(0.0, medium.g)) * fluence * slab.escape_depth(medium.sigma_t)
+
+
+@dataclass(frozen=True, eq=False)
+class SlabBounces:
+    """Slab bounce images at ``sigma_s = 1`` (``I_k / sigma_s^k``), region-local, with the Monte Carlo's noise.
+
+    ``unit_images[0]`` is the closed form; ``unit_stderr[0]`` is zero.
+    """
+
+    sigma_t: float
+    g: float
+    geometry: object
+    slab: Slab
+    unit_images: np.ndarray
+    unit_stderr: np.ndarray
+    photons: int
+
+    @property
+    def n_bounces(self):
+        return self.unit_images.shape[0]
+
+    def images(self, sigma_s):
+        return self.unit_images * (float(sigma_s) ** np.arange(1, self.n_bounces + 1))[:, None, None]
+
+    def stderr(self, sigma_s):
+        return self.unit_stderr * (float(sigma_s) ** np.arange(1, self.n_bounces + 1))[:, None, None]
+
+    def total(self, sigma_s):
+        return self.images(sigma_s).sum(axis=0)
+
+
+@njit(cache=True)
+def _exit(px, py, pz, dx, dy, dz, nx, ny, h):
+    """Distance along ``d`` from inside the box ``[0, nx] x [0, ny] x [0, h]`` to its boundary."""
+    return max(min(_axis_exit(px, dx, float(nx)), _axis_exit(py, dy, float(ny)), _axis_exit(pz, dz, h)), 0.0)
+
+
+@njit(cache=True)
+def _axis_exit(p, d, n):
+    if d > 0.0:
+        return (n - p) / d
+    if d < 0.0:
+        return -p / d
+    return math.inf
+
+
+@njit(cache=True)
+def _hg_cos(g, xi):
+    """Cosine of the HG scattering angle for the uniform number ``xi`` (inverse CDF)."""
+    if abs(g) < 1e-6:
+        return 1.0 - 2.0 * xi
+    s = (1.0 - g * g) / (1.0 - g + 2.0 * g * xi)
+    return min(1.0, max(-1.0, (1.0 + g * g - s * s) / (2.0 * g)))
+
+
+@njit(cache=True)
+def _turn(dx, dy, dz, mu, phi):
+    """Direction at angle ``acos(mu)`` from ``d``, azimuth ``phi``."""
+    sin_t = math.sqrt(max(0.0, 1.0 - mu * mu))
+    if abs(dz) > 0.99999:
+        sign = 1.0 if dz > 0.0 else -1.0
+        return sin_t * math.cos(phi), sin_t * math.sin(phi), sign * mu
+    a = math.sqrt(1.0 - dz * dz)
+    cp, sp = math.cos(phi), math.sin(phi)
+    nx = sin_t * (dx * dz * cp - dy * sp) / a + dx * mu
+    ny = sin_t * (dy * dz * cp + dx * sp) / a + dy * mu
+    nz = -sin_t * a * cp + dz * mu
+    return nx, ny, nz
+
+
+@njit(parallel=True, cache=True)
+def _trace(out, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, pattern):
+    batches, bounces, ny, nx = out.shape
+    ex, ey, tx, ty, length = entry
+    norm = (1.0 - g * g) / (4.0 * math.pi)
+    for b in prange(batches):
+        state = np.array([seeds[b]], dtype=np.uint64)
+        img = out[b]
+        for _ in range(per_batch):
+            u = length * _uniform(state)
+            w = w0 * _lit(u, int(pattern[0]), pattern[1], pattern[2])
+            if w == 0.0:
+                continue
+            px, py = ex + u * tx, ey + u * ty
+            pz = band[0] + (band[1] - band[0]) * _uniform(state)
+            dx, dy, dz = wx, wy, 0.0
+            for k in range(bounces):
+                reach = _exit(px, py, pz, dx, dy, dz, nx, ny, h)
+                hit = -math.expm1(-sigma_t * reach)
+                if hit <= 0.0:
+                    break
+                w *= hit  # forced collision before the walls
+                t = -math.log1p(-_uniform(state) * hit) / sigma_t
+                px, py, pz = px + t * dx, py + t * dy, pz + t * dz
+                ix, iy = int(px), int(py)
+                if 0 <= ix < nx and 0 <= iy < ny and 0.0 <= pz <= h:
+                    # next event toward the camera, straight up (albedo 1: weights of sigma_s = sigma_t)
+                    p_up = norm / (1.0 + g * g - 2.0 * g * dz) ** 1.5
+                    img[k, iy, ix] += w * p_up * math.exp(-sigma_t * (h - pz))
+                mu = _hg_cos(g, _uniform(state))
+                dx, dy, dz = _turn(dx, dy, dz, mu, 2.0 * math.pi * _uniform(state))
+
+
+def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, photons=1_000_000, seed=0, batches=16,
+                exact_first=True):
+    """Bounce images of the slab at ``sigma_s = 1``: ``I_1`` exact, ``I_2..I_K`` by Monte Carlo.
+
+    Parameters
+    ----------
+    sigma_t : float
+        Extinction coefficient, 1/px.
+    geometry : Geometry
+    slab : Slab
+    g : float
+        HG mean cosine (3-D).
+    bounces : int
+    pattern : Pattern, optional
+        Lit entry rays (sharp patterns only).
+    photons, seed, batches
+        Monte Carlo size, stream and independent batches (>= 2, for the noise).
+    exact_first : bool
+        ``I_1`` from the closed form (default) or from the Monte Carlo (a check of its normalisation).
+
+    Returns
+    -------
+    SlabBounces
+    """
+    if not (math.isfinite(sigma_t) and sigma_t > 0):
+        raise ValueError(f"sigma_t must be > 0, got {sigma_t!r}")
+    if pattern is not None and pattern.blur:
+        raise ValueError("the slab Monte Carlo lights sharp patterns only")
+    batches, bounces = int(batches), int(bounces)
+    per_batch = max(1, int(photons) // batches)
+    (ex, ey), (tx, ty) = geometry.local_entry()
+    z0, z1 = slab.band
+    w0 = geometry.beam_width * (z1 - z0) / per_batch
+    code = (0.0, 0.0, 0.0) if pattern is None else (float(pattern.code), pattern.width, pattern.shift)
+    out = np.zeros((batches, bounces, geometry.ny, geometry.nx))
+    seeds = np.random.SeedSequence(int(seed)).generate_state(batches, dtype=np.uint64)
+    wx, wy = geometry.direction
+    _trace(out, seeds, per_batch, (ex, ey, tx, ty, geometry.entry_length), wx, wy, w0, (z0, z1),
+           float(slab.height), float(sigma_t), float(g), code)
+    # albedo 1 makes order k the image at sigma_s = sigma_t: divide by sigma_t^k for sigma_s = 1
+    scale = float(sigma_t) ** -np.arange(1, bounces + 1)
+    images = out.mean(axis=0) * scale[:, None, None]
+    stderr = out.std(axis=0, ddof=1) / math.sqrt(batches) * scale[:, None, None]
+    if exact_first:
+        images[0] = slab_single(Medium(sigma_t, 1.0, g), geometry, slab, pattern=pattern) / sigma_t
+        stderr[0] = 0.0
+    return SlabBounces(float(sigma_t), float(g), geometry, slab, images, stderr, per_batch * batches)

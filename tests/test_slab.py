@@ -1,0 +1,110 @@
+"""The finite-height slab: closed-form single scattering, and the Mitsuba renders of real tanks."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import tifffile
+
+from scatterscope import Geometry, Medium
+from scatterscope.phase import henyey_greenstein
+from scatterscope.transport.slab import Slab, render_slab, slab_single
+
+GEO = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), 0.0)
+
+
+def quadrature_single(medium, geo, slab, n=24):
+    """I_1 by brute force: n x n points per pixel, Gauss-Legendre over the sheet, the ray's distance by geometry."""
+    u, d = geo.entry_coordinates()
+    off = (np.arange(n) + 0.5) / n - 0.5
+    du_dx, du_dy = geo.entry_gradient()
+    (_, _), (tx, ty) = geo.local_entry()
+    wx, wy = geo.direction
+    det = tx * wy - ty * wx
+    z, wz = np.polynomial.legendre.leggauss(16)
+    z0, z1 = slab.band
+    height = 0.5 * (z1 - z0) * z + 0.5 * (z1 + z0)
+    depth = 0.5 * (z1 - z0) * np.sum(wz * np.exp(-medium.sigma_t * (slab.height - height)))
+    total = np.zeros(u.shape)
+    for a in off:
+        for b in off:
+            uu = u + du_dx * a + du_dy * b
+            dd = d + (tx * b - ty * a) / det
+            lit = (uu >= 0) & (uu <= geo.entry_length) & (dd >= 0)
+            total += np.where(lit, np.exp(-medium.sigma_t * np.maximum(dd, 0)), 0.0)
+    return medium.sigma_s * float(henyey_greenstein(0.0, medium.g)) * total / n**2 * depth
+
+
+@pytest.mark.parametrize("direction", [0.0, 20.0])
+def test_single_scattering_matches_its_closed_form(direction):
+    geo = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), direction)
+    medium, slab = Medium(0.25, 0.8, 0.3), Slab(8.0, (3.0, 5.0))
+    exact = slab_single(medium, geo, slab)
+    brute = quadrature_single(medium, geo, slab)
+    u, _ = geo.entry_coordinates()
+    inside = geo.beam_mask() & (u > 1.5) & (u < geo.entry_length - 1.5)  # pixels the beam's edges do not cut
+    np.testing.assert_allclose(exact[inside], brute[inside], rtol=1e-3)
+
+
+def test_monte_carlo_first_order_matches_the_closed_form():
+    # The next-event estimate's normalisation: the MC's own I_1 against the closed form, summed over
+    # the lit band near the entry. Measured 1.00012 at 4e6 photons; the noise of the sum is about 3e-4.
+    slab = Slab(8.0, (3.0, 5.0))
+    b = render_slab(0.25, GEO, slab, g=0.3, bounces=1, photons=2_000_000, seed=3, exact_first=False)
+    exact = slab_single(Medium(0.25, 1.0, 0.3), GEO, slab) / 0.25
+    band = (slice(10, 50), slice(0, 16))
+    noise = np.sqrt((b.unit_stderr[0][band] ** 2).sum()) / exact[band].sum()
+    assert b.unit_images[0][band].sum() / exact[band].sum() == pytest.approx(1.0, abs=max(1e-3, 4 * noise))
+
+
+def test_orders_scale_as_sigma_s_to_the_k():
+    b = render_slab(0.25, GEO, Slab(8.0), g=0.3, bounces=3, photons=100_000)
+    np.testing.assert_allclose(b.images(0.1), b.unit_images * np.array([0.1, 0.01, 0.001])[:, None, None])
+
+
+def mitsuba_noise(image, rows, cols):
+    """Relative L2 noise of a render where it is smooth along y (rows 16-43 of the lit band, direction 0):
+    the residual of a quadratic in y, per column. It gives 0 on the noise-free single_analytic.tiff."""
+    block = image[rows, cols].astype(float)
+    basis = np.vander(np.arange(block.shape[0]), 3)
+    res = block - basis @ np.linalg.lstsq(basis, block, rcond=None)[0]
+    return math.sqrt((res**2).sum() * block.shape[0] / (block.shape[0] - 3)) / np.linalg.norm(block)
+
+
+@pytest.mark.parametrize("case", ["milk-a", "milk-b"])
+def test_slab_reproduces_the_mitsuba_bounces(mitsuba, case):
+    truth_json = json.loads((mitsuba / case / "truth" / "truth.json").read_text())
+    px = truth_json["pixel_size_mm"]
+    slab = Slab(truth_json["H_mm"] / px, tuple(v / px for v in truth_json["light"]["sheet_z_mm"]))
+    st, albedo, g = truth_json["sigma_t_per_px"], truth_json["albedo"], truth_json["g"]
+    b = render_slab(st, GEO, slab, g=g, bounces=5, photons=2_000_000, seed=7)
+    ours, noise = b.images(albedo * st), b.stderr(albedo * st)
+    truth = [tifffile.imread(mitsuba / case / "truth" / f"bounce_{k}.tiff") for k in range(1, 6)]
+    window = (slice(8, 52), slice(0, 16))  # the densely sampled window
+    smooth = (slice(16, 44), slice(0, 16))  # its rows away from the beam's edges
+    # Absolute: irradiance 1 in both; the one scale on I_1 comes out 1.0019 (milk-a), 1.0017 (milk-b).
+    c = truth[0][window].sum() / ours[0][window].sum()
+    assert c == pytest.approx(1.0, abs=0.01)
+    for k in range(4):
+        # Model error = what is left of the relative L2 difference after our MC noise and Mitsuba's.
+        # Measured (rows 16-43): milk-a 0.004-0.011, milk-b 0.008-0.024 for I_2..I_4.
+        diff = np.linalg.norm(c * ours[k][smooth] - truth[k][smooth]) / np.linalg.norm(truth[k][smooth])
+        ours_noise = np.linalg.norm(c * noise[k][smooth]) / np.linalg.norm(truth[k][smooth])
+        theirs = mitsuba_noise(truth[k], *smooth)
+        model = math.sqrt(max(diff**2 - ours_noise**2 - theirs**2, 0.0))
+        assert model < 0.05, (k + 1, diff, ours_noise, theirs)
+    # Summed bounce ratios: measured within 1.5 % (milk-a 0.1-0.5 %, milk-b 0.1-1.0 %).
+    for k in range(4):
+        ratio = ours[k + 1].sum() / ours[k].sum()
+        assert ratio == pytest.approx(truth[k + 1].sum() / truth[k].sum(), rel=0.03)
+
+
+@pytest.mark.parametrize("case, medium, measured", [("milk-a", Medium(0.25, 0.8, 0.3), 2.24),
+                                                     ("milk-b", Medium(0.175, 0.9, 0.6), 2.05)])
+def test_the_plane_model_misses_the_tanks_second_order_light(mitsuba, case, medium, measured):
+    # The issue's claim, measured: Mitsuba's summed I_2 / I_1 is about twice the plane model's.
+    from scatterscope.transport import render_bounces
+    truth = [tifffile.imread(mitsuba / case / "truth" / f"bounce_{k}.tiff").sum() for k in (1, 2)]
+    plane = render_bounces(medium, GEO, bounces=2).images(medium.sigma_s).sum(axis=(1, 2))
+    assert (truth[1] / truth[0]) / (plane[1] / plane[0]) == pytest.approx(measured, abs=0.05)
