@@ -108,3 +108,22 @@ def test_the_plane_model_misses_the_tanks_second_order_light(mitsuba, case, medi
     truth = [tifffile.imread(mitsuba / case / "truth" / f"bounce_{k}.tiff").sum() for k in (1, 2)]
     plane = render_bounces(medium, GEO, bounces=2).images(medium.sigma_s).sum(axis=(1, 2))
     assert (truth[1] / truth[0]) / (plane[1] / plane[0]) == pytest.approx(measured, abs=0.05)
+
+
+def test_render_slab_command(mitsuba, tmp_path, capsys):
+    from scatterscope.cli import main
+    out = tmp_path / "slab"
+    assert main(["render", str(mitsuba / "milk-a"), "--model", "slab", "--sigma-t", "0.5", "--albedo", "0.8",
+                 "--g", "0.3", "--bounces", "2", "--photons", "400000", "--out", str(out)]) == 0
+    record = json.loads((out / "render.json").read_text())
+    truth = json.loads((mitsuba / "milk-a" / "truth" / "truth.json").read_text())["truth_render"]["energy_per_bounce"]
+    sums = record["bounce_sums"]
+    assert record["model"] == "slab" and sums[1] / sums[0] == pytest.approx(truth["2"] / truth["1"], rel=0.03)
+    assert (out / "bounce_2_stderr.tiff").is_file()
+    folder = tmp_path / "flat"
+    folder.mkdir()
+    (folder / "capture.toml").write_text((mitsuba / "milk-a" / "capture.toml").read_text()
+                                         .replace("height_mm = 4.0\n", "").replace("sheet_mm = [1.5, 2.5]\n", ""))
+    assert main(["render", str(folder), "--model", "slab", "--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3",
+                 "--out", str(tmp_path / "never")]) == 2
+    assert "medium.height_mm" in capsys.readouterr().err

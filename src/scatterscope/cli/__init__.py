@@ -19,6 +19,7 @@ from ..patterns import PatternSet
 from ..store import OutputExistsError, output_folder, write_lightfield, write_png, write_tiff, write_toml
 from ..report import summary_text
 from ..transport import render_bounces, render_mc
+from ..transport.slab import Slab, render_slab
 from . import analysis, info, lab, separation
 from ._args import UsageError, medium_args, medium_in_px, positive_int, size
 
@@ -34,11 +35,13 @@ def _parser():
     r.add_argument("capture", help="capture folder (with capture.toml)")
     medium_args(r)
     r.add_argument("--bounces", type=positive_int, default=8, help="number of bounce images K (default 8)")
-    r.add_argument("--method", choices=("solver", "mc"), default="solver", help="deterministic solver (default) or Monte Carlo")
+    r.add_argument("--model", choices=("plane", "slab"), default="plane",
+                   help="the paper's plane model (default) or the finite-height slab (needs medium.height_mm; Monte Carlo)")
+    r.add_argument("--method", choices=("solver", "mc"), default="solver", help="plane model: deterministic solver (default) or Monte Carlo")
     r.add_argument("--phase", choices=("paper", "flatland"), default="paper", help="in-plane phase function (default: the paper's)")
     r.add_argument("--angles", type=positive_int, default=64, help="solver: direction bins (default 64)")
     r.add_argument("--supersample", type=positive_int, default=2, help="solver: grid cells per pixel side (default 2)")
-    r.add_argument("--photons", type=positive_int, default=4_000_000, help="mc: photons (default 4e6)")
+    r.add_argument("--photons", type=positive_int, default=4_000_000, help="mc and slab: photons (default 4e6)")
     r.add_argument("--seed", type=int, default=0, help="mc: random seed (default 0)")
     r.add_argument("--out", type=Path, help="output folder (default: render-<capture name>)")
     r.add_argument("--force", action="store_true", help="replace an existing output folder")
@@ -67,7 +70,14 @@ def _render(info, medium, args, out):
     """Render into the folder ``out``; returns a summary dict."""
     geo = info.geometry
     start = time.perf_counter()
-    if args.method == "solver":
+    if args.model == "slab":
+        b = render_slab(medium.sigma_t, geo, _slab(info), g=medium.g, bounces=args.bounces, photons=args.photons,
+                        seed=args.seed)
+        images, stderr = b.images(medium.sigma_s), b.stderr(medium.sigma_s)
+        noise = np.linalg.norm(stderr, axis=(1, 2)) / np.maximum(np.linalg.norm(images, axis=(1, 2)), 1e-300)
+        for k, err in enumerate(stderr, start=1):
+            write_tiff(out / f"bounce_{k}_stderr.tiff", geo.embed(err))
+    elif args.method == "solver":
         b = render_bounces(medium, geo, bounces=args.bounces, phase=args.phase, n_angles=args.angles,
                            supersample=args.supersample, lightfields=True)
         images, noise = b.images(medium.sigma_s), None
@@ -86,8 +96,9 @@ def _render(info, medium, args, out):
         "unit": info.unit,
         "medium": {"sigma_t": medium.sigma_t / info.to_px(1.0), "albedo": medium.albedo, "g": medium.g,
                    "sigma_t_per_px": medium.sigma_t, "sigma_s_per_px": medium.sigma_s},
-        "method": args.method,
-        "phase": args.phase,
+        "model": args.model,
+        "method": "mc" if args.model == "slab" else args.method,
+        "phase": "hg-3d" if args.model == "slab" else args.phase,
         "bounce_sums": [float(v) for v in images.sum(axis=(1, 2))],
         "seconds": round(time.perf_counter() - start, 3),
     }
@@ -97,6 +108,17 @@ def _render(info, medium, args, out):
     return summary, images
 
 
+def _slab(info):
+    """The capture's tank depth and light sheet in pixels, for the slab model."""
+    if info.height_mm is None:
+        raise UsageError(f"{info.folder / 'capture.toml'}: medium.height_mm: the slab model needs the depth of the liquid")
+    if info.pixel_size_mm is None:
+        raise UsageError(f"{info.folder / 'capture.toml'}: camera.pixel_size_mm: the slab model needs it to put "
+                         "medium.height_mm in pixels")
+    px = info.pixel_size_mm
+    return Slab(info.height_mm / px, None if info.sheet_mm is None else tuple(v / px for v in info.sheet_mm))
+
+
 def cmd_render(args):
     info = read_capture(args.capture, images=False)
     medium = medium_in_px(info, args.sigma_t, args.albedo, args.g)
@@ -104,7 +126,8 @@ def cmd_render(args):
     with output_folder(out, force=args.force) as tmp:
         summary, _ = _render(info, medium, args, tmp)
     sums = ", ".join(f"{v:.4g}" for v in summary["bounce_sums"])
-    print(f"rendered {args.bounces} bounces ({args.method}, {summary['seconds']} s) into {out}\nbounce sums: {sums}")
+    print(f"rendered {args.bounces} bounces ({summary['model']} model, {summary['method']}, {summary['seconds']} s) "
+          f"into {out}\nbounce sums: {sums}")
 
 
 def cmd_patterns(args):
