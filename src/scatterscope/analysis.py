@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .fit import AnalysisError, CaptureModel, attenuation, entry_pixels, estimate_blur, fit_corrected, fit_naive
+from .fit import (AnalysisError, CaptureModel, attenuation, entry_pixels, estimate_blur, fit_corrected, fit_naive,
+                  landscape)
 from .medium import Medium
 from .separate import separate
 from .transport import render_bounces
@@ -39,6 +40,8 @@ class ChannelResult:
         The fitted medium rendered under full illumination, with light fields.
     diagnostics : list of str
         What was doubtful (empty when all checks passed).
+    landscape : (g, sigma_s, misfit)
+        The corrected misfit around the estimate (``fit.landscape``), 1/px.
     """
 
     estimate: object
@@ -48,6 +51,7 @@ class ChannelResult:
     multiple: np.ndarray
     bounces: object
     diagnostics: list
+    landscape: tuple
 
     def bounce_images(self):
         """Per-bounce images ``c sigma_s^k I_k^(g)`` in the capture's units, (K, rows, cols) (Eq. 11)."""
@@ -104,10 +108,12 @@ def _channel(single, multiple, samples, geometry, patterns, estimator, blur, qua
         diagnostics.append(f"sigma_s reached its bound sigma_t (albedo {estimate.albedo:.4f}): the fit wants a medium that absorbs nothing")
     if abs(estimate.g) >= 0.949:
         diagnostics.append(f"g reached its bound ({estimate.g:.3f})")
+    progress(0.85, "mapping the fit landscape")
+    grid = landscape(single, multiple, search, estimate)
     progress(0.9, "rendering the decomposition")
     medium = Medium(estimate.sigma_t, estimate.albedo, estimate.g)
     bounces = render_bounces(medium, geometry, bounces=count, lightfields=True)
-    return ChannelResult(estimate, naive, att, single, multiple, bounces, diagnostics)
+    return ChannelResult(estimate, naive, att, single, multiple, bounces, diagnostics, grid)
 
 
 def analyze(capture, *, estimator="fit", blur=None, strict=True, progress=None):

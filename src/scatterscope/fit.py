@@ -31,7 +31,7 @@ from .separate import footprint_response, separate
 from .transport import render_bounces
 
 __all__ = ["AnalysisError", "Attenuation", "Estimate", "CaptureModel", "attenuation", "fit_naive", "fit_corrected",
-           "fit_weights", "estimate_blur", "entry_pixels"]
+           "fit_weights", "estimate_blur", "entry_pixels", "landscape"]
 
 Z95 = 1.959963984540054
 
@@ -378,6 +378,20 @@ def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
         theta = trial
         jac, res = _jacobian(objective, theta)
     return theta, (jac if fit_blur else jac[:, :4]), res
+
+
+def landscape(single, multiple, model, estimate, n_g=9, n_s=21):
+    """The misfit of Eq. (10), corrected, over ``g`` and ``sigma_s`` around ``estimate`` (``sigma_t``, blur held).
+
+    Returns ``(g, sigma_s, misfit)`` with ``misfit`` of shape ``(n_g, n_s)``, each value the weighted misfit
+    at the best scale ``c``, relative to its minimum on the grid.
+    """
+    objective = _Objective(model, single, multiple, estimate.blur)
+    g = np.clip(estimate.g + np.linspace(-0.15, 0.15, n_g), -0.95, 0.95)
+    sigma_s = np.linspace(0.7, min(1.3, estimate.sigma_t / estimate.sigma_s), n_s) * estimate.sigma_s
+    misfit = np.array([[float(np.sum(objective.at(estimate.sigma_t, gi, si, estimate.blur)[1] ** 2)) for si in sigma_s]
+                       for gi in g])
+    return g, sigma_s, misfit / misfit.min()
 
 
 def _bounded(theta):

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 RESULT_FORMAT = "scatterscope-result/1"
 PARAMETERS = ("sigma_t", "sigma_s", "sigma_a", "albedo", "g")
 _COEFFICIENTS = {"sigma_t", "sigma_s", "sigma_a"}
 
-__all__ = ["RESULT_FORMAT", "result_record", "summary_text"]
+__all__ = ["RESULT_FORMAT", "result_record", "summary_text", "build_report"]
 
 
 def _in_unit(name, value, px_per_unit):
@@ -24,8 +26,9 @@ def _estimate_record(estimate, px_per_unit, intervals=True):
     return out
 
 
-def result_record(result, capture_path):
-    """The ``result.json`` mapping of a ``Result``."""
+def result_record(result, capture):
+    """The ``result.json`` mapping of a ``Result`` of ``capture``."""
+    geo = capture.geometry
     channels = []
     for k, ch in enumerate(result.channels):
         att = ch.attenuation
@@ -37,12 +40,20 @@ def result_record(result, capture_path):
             "residuals": {"fit": ch.estimate.residual, "attenuation": att.residual, "naive": ch.naive.residual},
             "attenuation": {"sigma_t": att.sigma_t / result.px_per_unit,
                             "interval_95": [v / result.px_per_unit for v in att.sigma_t_ci],
-                            "c": att.c, "residual": att.residual, "pixels": int(len(att.pixels))},
+                            "c": att.c, "residual": att.residual, "pixels": int(len(att.pixels)),
+                            "profile": {"distance_px": att.distance.tolist(), "mean_single": att.profile.tolist(),
+                                        "pixels": att.count.tolist()}},
+            "landscape": {"g": ch.landscape[0].tolist(),
+                          "sigma_s": (ch.landscape[1] / result.px_per_unit).tolist(),
+                          "relative_misfit": ch.landscape[2].tolist()},
             "naive": _estimate_record(ch.naive, result.px_per_unit, intervals=False),
             "diagnostics": list(ch.diagnostics),
         })
-    return {"format": RESULT_FORMAT, "unit": result.unit, "capture": str(capture_path), "model": "plane",
-            "estimator": result.estimator, "channels": channels,
+    return {"format": RESULT_FORMAT, "unit": result.unit, "capture": str(capture.folder), "model": "plane",
+            "estimator": result.estimator, "pixel_size_mm": capture.pixel_size_mm,
+            "geometry": {"region": list(geo.region), "entry": [list(p) for p in geo.entry],
+                         "direction_deg": geo.direction_deg, "shape": list(geo.shape)},
+            "channels": channels,
             "seconds": {k: round(v, 3) for k, v in result.seconds.items()}}
 
 
@@ -65,3 +76,76 @@ def summary_text(record, truth=None):
                      f"Eq. 9 {ch['residuals']['attenuation']:.3g}, naive {ch['residuals']['naive']:.3g}")
         lines += [f"  check: {d}" for d in ch["diagnostics"]]
     return "\n".join(lines)
+
+
+def _figures(folder, record):
+    """Every figure of the report for each channel, into ``folder/figures``; returns ``{channel: [(title, stem)]}``."""
+    import h5py
+    import tifffile
+
+    from . import viz
+    from .geometry import Geometry
+
+    geo = Geometry(**{k: (tuple(map(tuple, v)) if k == "entry" else v) for k, v in record["geometry"].items()})
+    px = record["pixel_size_mm"] or 1.0
+    length = "mm" if record["pixel_size_mm"] else "px"
+    out = folder / "figures"
+    out.mkdir(exist_ok=True)
+    read = lambda name: np.atleast_3d(tifffile.imread(folder / name))  # noqa: E731 (rows, cols, channels)
+    captured, single, multiple = read("capture_image.tiff"), read("single.tiff"), read("multiple.tiff")
+    made = {}
+    for c, ch in enumerate(record["channels"]):
+        tag = "" if len(record["channels"]) == 1 else f"_{'RGB'[c]}"
+        bounces = np.stack([read(f"bounce_{k}.tiff")[..., c] for k in range(1, ch["bounces"] + 1)])
+        stems = []
+        viz.plot_separation(captured[..., c], single[..., c], multiple[..., c], out / f"separation{tag}")
+        stems.append(("Separation (Fig. 16)", f"separation{tag}"))
+        att, prof = ch["attenuation"], ch["attenuation"]["profile"]
+        viz.plot_attenuation(np.array(prof["distance_px"]) * px, prof["mean_single"], att["sigma_t"],
+                             att["c"], att["interval_95"], out / f"attenuation{tag}", length)
+        stems.append(("Attenuation along the rays (Fig. 17)", f"attenuation{tag}"))
+        d, profiles = viz.bounce_profiles(bounces, geo)
+        viz.plot_bounce_profiles(d * px, profiles, out / f"bounce_profiles{tag}", length)
+        stems.append(("Per-bounce profiles (Fig. 18)", f"bounce_profiles{tag}"))
+        name = "lightfield.h5" if len(record["channels"]) == 1 else f"lightfield{tag}.h5"
+        with h5py.File(folder / name) as f:
+            viz.plot_lightfields(f["images"][:], f["L"][:], f["theta"][:], out / f"lightfields{tag}")
+        stems.append(("Per-bounce light fields (Figs. 19-20)", f"lightfields{tag}"))
+        land = ch["landscape"]
+        viz.plot_landscape(land["g"], land["sigma_s"], np.array(land["relative_misfit"]), (ch["g"], ch["sigma_s"]),
+                           out / f"landscape{tag}", record["unit"])
+        stems.append(("Fit landscape of Eq. (10)", f"landscape{tag}"))
+        made[c] = stems
+    return made
+
+
+def build_report(folder):
+    """Write ``report.html`` (self-contained: figures embedded, no network) and ``figures/`` for a result folder."""
+    import base64
+    import html
+    import json
+
+    record = json.loads((folder / "result.json").read_text())
+    made = _figures(folder, record)
+    parts = [f"<h1>scatterscope analysis</h1><p>{html.escape(record['capture'])} &mdash; {record['estimator']} "
+             f"separation, {record['model']} model, coefficients in {record['unit']}.</p>"]
+    for c, ch in enumerate(record["channels"]):
+        rows = "".join(
+            f"<tr><td>{name}</td><td>{ch[name]:.4f}</td><td>[{ch['intervals_95'][name][0]:.4f}, "
+            f"{ch['intervals_95'][name][1]:.4f}]</td><td>{ch['naive'][name]:.4f}</td></tr>" for name in PARAMETERS)
+        checks = "".join(f"<li>{html.escape(d)}</li>" for d in ch["diagnostics"]) or "<li>all checks passed</li>"
+        parts.append(f"<h2>Channel {c}</h2><table><tr><th>parameter</th><th>corrected</th><th>95 % interval</th>"
+                     f"<th>naive (paper)</th></tr>{rows}</table><p>projector blur {ch['projector_blur_px']:.2f} px; "
+                     f"{ch['bounces']} bounces summed; residuals: fit {ch['residuals']['fit']:.3g}, Eq. 9 "
+                     f"{ch['residuals']['attenuation']:.3g}.</p><h3>Diagnostics</h3><ul>{checks}</ul>")
+        for title, stem in made[c]:
+            data = base64.b64encode((folder / "figures" / f"{stem}.png").read_bytes()).decode()
+            parts.append(f"<figure><img alt='{html.escape(title)}' src='data:image/png;base64,{data}'>"
+                         f"<figcaption>{html.escape(title)}</figcaption></figure>")
+    timing = "".join(f"<tr><td>{html.escape(k)}</td><td>{v:.2f} s</td></tr>" for k, v in record["seconds"].items())
+    parts.append(f"<h2>Time per stage</h2><table>{timing}</table>")
+    style = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}table{border-collapse:collapse}"
+             "td,th{border:1px solid #bbb;padding:4px 10px;text-align:right}img{max-width:100%}"
+             "figcaption{font-size:90%;color:#555}")
+    (folder / "report.html").write_text(f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>scatterscope report"
+                                        f"</title><style>{style}</style></head><body>{''.join(parts)}</body></html>\n")

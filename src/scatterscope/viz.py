@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["preview", "plot_width_study"]
+__all__ = ["preview", "plot_width_study", "plot_separation", "plot_attenuation", "plot_bounce_profiles",
+           "plot_lightfields", "plot_landscape", "bounce_profiles"]
 
 
 def preview(image, percentile=99.5, gamma=2.2, min_side=240):
@@ -59,7 +60,138 @@ def plot_width_study(study, stem, blur=None):
     ax.legend(fontsize=9)
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
+    _save(fig, stem)
+    return data
+
+
+# Perceptually uniform, colour-blind-safe maps for images; Okabe-Ito colours for lines.
+IMAGE_MAP = "cividis"
+LINES = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000")
+
+
+def _save(fig, stem):
     for ext in ("png", "svg"):
         fig.savefig(f"{stem}.{ext}")
-    plt.close(fig)
+    _pyplot().close(fig)
+
+
+def _image_panel(ax, fig, image, title, label):
+    im = ax.imshow(image, cmap=IMAGE_MAP, origin="upper", interpolation="nearest")
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("x (px)")
+    ax.set_ylabel("y (px)")
+    fig.colorbar(im, ax=ax, shrink=0.8, label=label)
+
+
+def plot_separation(captured, single, multiple, stem, unit="DN"):
+    """Paper Fig. 16: one captured image, and the single and multiple scattering separated from the shifts."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(13.0, 3.6), dpi=110)
+    data = {"captured": captured, "single": single, "multiple": multiple}
+    for ax, (name, image), title in zip(axes, data.items(), ("a captured image (first shift)",
+                                                              "single scattering I1", "multiple scattering IM")):
+        _image_panel(ax, fig, image, title, f"linear value ({unit})")
+    fig.tight_layout()
+    _save(fig, stem)
     return data
+
+
+def plot_attenuation(distance, profile, sigma_t, c, interval, stem, length_unit="px"):
+    """Paper Fig. 17: the profile s(d) of I1 along the rays and the fitted c exp(-sigma_t d), with its 95 % band.
+
+    ``distance`` and ``sigma_t`` are in ``length_unit`` and its inverse.
+    """
+    plt = _pyplot()
+    d = np.asarray(distance, float)
+    fit = c * np.exp(-sigma_t * d)
+    lo, hi = c * np.exp(-interval[1] * d), c * np.exp(-interval[0] * d)
+    fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=120)
+    ax.semilogy(d, profile, "o", ms=4, color=LINES[0], label="s(d): mean I1 at distance d")
+    ax.semilogy(d, fit, "-", color=LINES[1], label=f"c exp(-sigma_t d), sigma_t = {sigma_t:.4g} /{length_unit}")
+    ax.fill_between(d, lo, hi, color=LINES[1], alpha=0.25, label="95 % interval of sigma_t")
+    ax.set_xlabel(f"distance from the entry d ({length_unit})")
+    ax.set_ylabel("single scattering I1 (linear)")
+    ax.set_title("Attenuation along the rays (Eq. 9)", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    _save(fig, stem)
+    return {"distance": d, "profile": np.asarray(profile, float), "fit": fit, "band": (lo, hi)}
+
+
+def bounce_profiles(images, geometry):
+    """Mean of each bounce image over the beam's pixels, in 1-px bins of distance from the entry."""
+    u, d = geometry.entry_coordinates()
+    beam = geometry.beam_mask() & (u > 1) & (u < geometry.entry_length - 1)
+    bins = np.floor(d[beam]).astype(int)
+    count = np.bincount(bins)
+    used = count > 0
+    profiles = np.array([np.bincount(bins, im[beam])[used] / count[used] for im in images])
+    return np.nonzero(used)[0] + 0.5, profiles
+
+
+def plot_bounce_profiles(distance, profiles, stem, length_unit="px", bounces=8):
+    """Paper Fig. 18: the first ``bounces`` profiles along the rays, each normalised to its peak; the peaks move inward as k grows."""
+    plt = _pyplot()
+    profiles = np.asarray(profiles)[:bounces]
+    fig, ax = plt.subplots(figsize=(6.5, 4.0), dpi=120)
+    peaks = []
+    for k, prof in enumerate(profiles, start=1):
+        norm = prof / prof.max()
+        peaks.append(float(distance[int(np.argmax(prof))]))
+        ax.plot(distance, norm, color=LINES[(k - 1) % len(LINES)], lw=1.5, label=f"bounce {k}")
+    ax.set_xlabel(f"distance from the entry ({length_unit})")
+    ax.set_ylabel("I_k along the rays / its peak")
+    ax.set_title("Per-bounce profiles for the fitted medium", fontsize=10)
+    ax.legend(fontsize=8, ncol=2)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, stem)
+    return {"distance": np.asarray(distance), "profiles": np.asarray(profiles), "peaks": peaks}
+
+
+def plot_lightfields(images, fields, theta, stem, grid=(4, 3), bounces=4):
+    """Paper Figs. 19-20: each bounce as a pseudo-colour image, with its angular distribution drawn as
+    polar glyphs at a grid of points (low orders directional, high orders isotropic).
+
+    ``images`` (K, ny, nx) and ``fields`` (K, n_theta, ny, nx) are region-local; ``theta`` in rad.
+    """
+    plt = _pyplot()
+    k_max = min(bounces, len(images))
+    ny, nx = images.shape[1:]
+    xs = ((np.arange(grid[0]) + 0.5) * nx / grid[0]).astype(int)
+    ys = ((np.arange(grid[1]) + 0.5) * ny / grid[1]).astype(int)
+    fig, axes = plt.subplots(1, k_max, figsize=(4.2 * k_max, 3.6), dpi=110, squeeze=False)
+    glyphs = {}
+    radius = 0.45 * min(nx / grid[0], ny / grid[1])
+    ang = np.append(theta, theta[0])
+    for k in range(k_max):
+        ax = axes[0, k]
+        _image_panel(ax, fig, images[k], f"bounce {k + 1}", "I_k (linear)")
+        for x in xs:
+            for y in ys:
+                lobe = fields[k, :, y, x]
+                r = radius * lobe / max(float(lobe.max()), 1e-300)
+                r = np.append(r, r[0])
+                ax.plot(x + r * np.cos(ang), y + r * np.sin(ang), color="white", lw=0.8)
+                glyphs[(k + 1, int(x), int(y))] = lobe
+    fig.tight_layout()
+    _save(fig, stem)
+    return glyphs
+
+
+def plot_landscape(g, sigma_s, misfit, best, stem, unit="1/px"):
+    """The misfit of the corrected Eq. (10) over g and sigma_s, with the minimum found."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.0, 4.2), dpi=120)
+    mesh = ax.pcolormesh(sigma_s, g, np.log10(misfit), cmap=IMAGE_MAP, shading="nearest")
+    fig.colorbar(mesh, ax=ax, label="log10 misfit / its minimum")
+    ax.contour(sigma_s, g, np.log10(misfit), levels=6, colors="white", linewidths=0.6)
+    ax.plot(best[1], best[0], "+", color=LINES[1], ms=14, mew=2, label="estimate")
+    ax.set_xlabel(f"sigma_s ({unit})")
+    ax.set_ylabel("g")
+    ax.set_title("Fit landscape (sigma_t held at its estimate)", fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, stem)
+    return {"g": np.asarray(g), "sigma_s": np.asarray(sigma_s), "misfit": np.asarray(misfit)}

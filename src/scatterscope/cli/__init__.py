@@ -59,6 +59,7 @@ def _parser():
     lab.add_parsers(sub)
     separation.add_parsers(sub)
     analysis.add_parsers(sub)
+    analysis.add_report_parser(sub)
 
     d = sub.add_parser("demo", help="simulate the built-in milk-like capture, analyse it, and compare with the truth")
     d.add_argument("--out", type=Path, default=Path("demo-out"), help="output folder (default demo-out)")
@@ -171,6 +172,7 @@ def main(argv=None):
     try:
         {"render": cmd_render, "patterns": cmd_patterns, "info": info.info, "simulate": lab.simulate_capture, "plan": lab.plan_widths,
          "separate": separation.run_separate, "analyze": analysis.run_analyze,
+         "report": analysis.run_report,
          "demo": cmd_demo}[args.command](args)
     except (UsageError, CaptureError, OutputExistsError) as exc:
         print(f"scatterscope: error: {exc}", file=sys.stderr)

@@ -10,9 +10,10 @@ import numpy as np
 
 from ..analysis import analyze
 from ..capture import read_capture
-from ..report import result_record, summary_text
+from ..report import build_report, result_record, summary_text
 from ..separate import Separation
 from ..store import output_folder, write_lightfield, write_tiff
+from ._args import UsageError
 from .separation import write_separation
 
 
@@ -26,6 +27,18 @@ def add_parsers(sub):
     a.add_argument("--json", action="store_true", help="print result.json to stdout instead of the summary")
     a.add_argument("--force", action="store_true",
                    help="replace an existing output folder, and go on when a check fails (listed in result.json)")
+
+
+def add_report_parser(sub):
+    r = sub.add_parser("report", help="rebuild report.html and figures/ of a saved analysis, without re-analysing")
+    r.add_argument("result", type=Path, help="an analysis folder (with result.json)")
+
+
+def run_report(args):
+    if not (args.result / "result.json").is_file():
+        raise UsageError(f"{args.result}: no result.json: not an analysis folder")
+    build_report(args.result)
+    print(f"wrote {args.result / 'report.html'} and {args.result / 'figures'}")
 
 
 class Progress:
@@ -51,9 +64,10 @@ def _stacked(arrays):
     return arrays[0] if len(arrays) == 1 else np.stack(arrays, axis=-1)
 
 
-def write_analysis(folder, result, record):
-    """``result.json``, the separation, ``bounce_k.tiff`` and the light fields of every channel."""
+def write_analysis(folder, result, record, captured):
+    """``result.json``, the first captured image, the separation, ``bounce_k.tiff`` and the light fields of every channel."""
     (folder / "result.json").write_text(json.dumps(record, indent=1) + "\n")
+    write_tiff(folder / "capture_image.tiff", _stacked([captured[..., c] for c in range(captured.shape[-1])]))
     channels = result.channels
     single = np.stack([ch.single for ch in channels], axis=-1)
     multiple = np.stack([ch.multiple for ch in channels], axis=-1)
@@ -73,8 +87,9 @@ def run_analyze(args):
     out = args.out or Path(f"analysis-{Path(args.capture).resolve().name}")
     with output_folder(out, force=args.force) as tmp:
         result = analyze(cap, estimator=args.estimator, blur=args.blur, strict=not args.force, progress=Progress())
-        record = result_record(result, cap.folder)
-        write_analysis(tmp, result, record)
+        record = result_record(result, cap)
+        write_analysis(tmp, result, record, cap.read(cap.images[0])[0])
+        build_report(tmp)
     if args.json:
         print(json.dumps(record, indent=1))
     else:

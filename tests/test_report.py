@@ -1,0 +1,73 @@
+"""Figures and the HTML report: they write valid files, and they plot the result's own data."""
+
+import json
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+import tifffile
+
+from scatterscope import Geometry
+from scatterscope.cli import main
+from scatterscope import viz
+
+
+@pytest.fixture(scope="module")
+def analysis(tmp_path_factory):
+    root = tmp_path_factory.mktemp("report")
+    cap = root / "cap"
+    assert main(["simulate", "--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3", "--size", "40x30",
+                 "--no-noise", "--bits", "32", "--blur", "0", "--out", str(cap)]) == 0
+    out = root / "an"
+    assert main(["analyze", str(cap), "--estimator", "minmax", "--out", str(out)]) == 0
+    return out
+
+
+def test_analyze_writes_a_self_contained_report(analysis):
+    html = (analysis / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 5 and "http://" not in html and "https://" not in html
+    for stem in ("separation", "attenuation", "bounce_profiles", "lightfields", "landscape"):
+        png = iio.imread(analysis / "figures" / f"{stem}.png")
+        assert png.ndim == 3 and min(png.shape[:2]) > 300
+        assert (analysis / "figures" / f"{stem}.svg").read_text().lstrip().startswith("<?xml")
+
+
+def test_report_rebuilds_from_saved_results(analysis, capsys):
+    (analysis / "report.html").unlink()
+    assert main(["report", str(analysis)]) == 0 and (analysis / "report.html").is_file()
+    assert main(["report", str(analysis / "figures")]) == 2 and "result.json" in capsys.readouterr().err
+
+
+def test_figures_plot_the_results_arrays(analysis, tmp_path):
+    record = json.loads((analysis / "result.json").read_text())
+    ch = record["channels"][0]
+    prof = ch["attenuation"]["profile"]
+    data = viz.plot_attenuation(prof["distance_px"], prof["mean_single"], ch["attenuation"]["sigma_t"] * 0.5,
+                                ch["attenuation"]["c"], [v * 0.5 for v in ch["attenuation"]["interval_95"]], tmp_path / "a")
+    np.testing.assert_array_equal(data["profile"], prof["mean_single"])
+    geo = Geometry(**{k: (tuple(map(tuple, v)) if k == "entry" else v) for k, v in record["geometry"].items()})
+    bounces = np.stack([tifffile.imread(analysis / f"bounce_{k}.tiff") for k in range(1, 5)])
+    d, profiles = viz.bounce_profiles(bounces, geo)
+    drawn = viz.plot_bounce_profiles(d, profiles, tmp_path / "b")
+    np.testing.assert_array_equal(drawn["profiles"], profiles)
+    assert drawn["peaks"] == sorted(drawn["peaks"])  # the peak of bounce k moves inward as k grows
+    assert drawn["peaks"][0] < drawn["peaks"][-1]
+    single = tifffile.imread(analysis / "single.tiff")
+    sep = viz.plot_separation(single, single, tifffile.imread(analysis / "multiple.tiff"), tmp_path / "s")
+    np.testing.assert_array_equal(sep["single"], single)
+    land = ch["landscape"]
+    grid = viz.plot_landscape(land["g"], land["sigma_s"], np.array(land["relative_misfit"]), (ch["g"], ch["sigma_s"]), tmp_path / "l")
+    i, j = np.unravel_index(np.argmin(grid["misfit"]), grid["misfit"].shape)
+    assert abs(grid["g"][i] - ch["g"]) <= 0.04 and abs(grid["sigma_s"][j] / ch["sigma_s"] - 1) <= 0.04
+
+
+def test_light_field_glyphs_are_directional_at_low_orders(analysis, tmp_path):
+    import h5py
+    with h5py.File(analysis / "lightfield.h5") as f:
+        images, fields, theta = f["images"][:], f["L"][:], f["theta"][:]
+    glyphs = viz.plot_lightfields(images, fields, theta, tmp_path / "lf")
+    # Anisotropy max/mean of the angular distribution at a point on the beam: falls with the order.
+    x, y = sorted({(k[1], k[2]) for k in glyphs})[4]
+    aniso = [glyphs[(k, x, y)].max() / glyphs[(k, x, y)].mean() for k in (1, 2, 3, 4)]
+    assert aniso[0] > aniso[3]
+    np.testing.assert_array_equal(glyphs[(1, x, y)], fields[0, :, y, x])
