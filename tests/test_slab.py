@@ -127,3 +127,19 @@ def test_render_slab_command(mitsuba, tmp_path, capsys):
     assert main(["render", str(folder), "--model", "slab", "--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3",
                  "--out", str(tmp_path / "never")]) == 2
     assert "medium.height_mm" in capsys.readouterr().err
+
+
+def test_slab_fit_recovers_a_slab_capture():
+    # The corrected fit with the slab model, on a capture the slab model made (same seed: the model is
+    # exact, so this checks the wiring: patterns tallied in one run, sigma_s a weighting, the separation
+    # modelled). The Mitsuba captures are the independent check (docs/model.md).
+    from scatterscope import Pattern
+    from scatterscope.fit import Estimate, SlabCaptureModel, fit_corrected
+    geo = Geometry((0, 0, 40, 30), ((0.0, 5.0), (0.0, 25.0)), 0.0)
+    patterns = [Pattern(4.0, float(k)) for k in range(8)]
+    model = SlabCaptureModel(geo, patterns, "fit", 10, Slab(8.0, (3.0, 5.0)), photons=100_000)
+    single, multiple = model.separated(0.25, 0.3, 0.2)
+    start = Estimate(0.23, 0.15, 0.45, 1.0, 0.0, 10)
+    est = fit_corrected(single, multiple, model, start, search=model, fit_blur=False)
+    assert est.sigma_t == pytest.approx(0.25, rel=2e-3) and est.albedo == pytest.approx(0.8, abs=2e-3)
+    assert est.g == pytest.approx(0.3, abs=5e-3)

@@ -15,11 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .fit import (AnalysisError, CaptureModel, attenuation, entry_pixels, estimate_blur, fit_corrected, fit_naive,
-                  landscape)
+from .fit import (AnalysisError, CaptureModel, SlabCaptureModel, attenuation, entry_pixels, estimate_blur,
+                  fit_corrected, fit_naive, landscape)
 from .medium import Medium
 from .separate import separate
 from .transport import render_bounces
+from .transport.slab import Slab, render_slab
 
 __all__ = ["ChannelResult", "Result", "analyze"]
 
@@ -36,8 +37,8 @@ class ChannelResult:
         Eq. (9) on ``I1``.
     single, multiple : ndarray
         The separated ``I1`` and ``IM`` (camera frame, NaN where masked).
-    bounces : Bounces
-        The fitted medium rendered under full illumination, with light fields.
+    bounces : Bounces or SlabBounces
+        The fitted medium rendered under full illumination (the plane model's with light fields).
     diagnostics : list of str
         What was doubtful (empty when all checks passed).
     landscape : (g, sigma_s, misfit)
@@ -73,6 +74,7 @@ class Result:
         The separation estimator used.
     seconds : dict
         Time per stage.
+    model : {"plane", "slab"}
     """
 
     channels: list
@@ -80,6 +82,7 @@ class Result:
     px_per_unit: float
     estimator: str
     seconds: dict
+    model: str = "plane"
 
 
 def _bounce_count(medium, geometry, tol=1e-4):
@@ -87,7 +90,27 @@ def _bounce_count(medium, geometry, tol=1e-4):
     return render_bounces(medium, geometry, bounces=200, tol=tol, supersample=1, n_angles=32).n_bounces + 2
 
 
-def _channel(single, multiple, samples, geometry, patterns, estimator, blur, quantum, strict, progress):
+SLAB_BOUNCES = 16  # orders tallied by the slab Monte Carlo: 0.6^16 of the light is left (milk-b's ratio)
+
+
+def _models(model, att, geometry, patterns, estimator, slab):
+    """The final and the search model, and the bounces they sum."""
+    if model == "slab":
+        return (SlabCaptureModel(geometry, patterns, estimator, SLAB_BOUNCES, slab, photons=1_000_000),
+                SlabCaptureModel(geometry, patterns, estimator, SLAB_BOUNCES, slab, photons=200_000))
+    count = _bounce_count(Medium(att.sigma_t, 0.95, 0.5), geometry)
+    return (CaptureModel(geometry, patterns, estimator, count),
+            CaptureModel(geometry, patterns, estimator, count, supersample=1, n_angles=32))
+
+
+def _decomposition(model, estimate, geometry, slab, count):
+    """The fitted medium under full illumination: plane ``Bounces`` with light fields, or ``SlabBounces``."""
+    if model == "slab":
+        return render_slab(estimate.sigma_t, geometry, slab, g=estimate.g, bounces=count, photons=2_000_000, seed=1)
+    return render_bounces(Medium(estimate.sigma_t, estimate.albedo, estimate.g), geometry, bounces=count, lightfields=True)
+
+
+def _channel(single, multiple, samples, geometry, patterns, estimator, blur, quantum, strict, progress, model, slab):
     diagnostics = []
     fit_blur = blur is None
     search_blur = False
@@ -96,9 +119,7 @@ def _channel(single, multiple, samples, geometry, patterns, estimator, blur, qua
         search_blur = blur is None  # too few shifts per period to see it at the entry: search it with the rest
         blur = blur or 0.0
     att = attenuation(single, geometry, quantum=quantum, strict=strict, diagnostics=diagnostics)
-    count = _bounce_count(Medium(att.sigma_t, 0.95, 0.5), geometry)
-    full = CaptureModel(geometry, patterns, estimator, count)
-    search = CaptureModel(geometry, patterns, estimator, count, supersample=1, n_angles=32)
+    full, search = _models(model, att, geometry, patterns, estimator, slab)
     progress(0.1, "naive fit (paper Eqs. 9-10)")
     naive = fit_naive(single, multiple, att.sigma_t, full)
     progress(0.2, "fitting the modelled separation")
@@ -111,17 +132,27 @@ def _channel(single, multiple, samples, geometry, patterns, estimator, blur, qua
     progress(0.85, "mapping the fit landscape")
     grid = landscape(single, multiple, search, estimate)
     progress(0.9, "rendering the decomposition")
-    medium = Medium(estimate.sigma_t, estimate.albedo, estimate.g)
-    bounces = render_bounces(medium, geometry, bounces=count, lightfields=True)
+    bounces = _decomposition(model, estimate, geometry, slab, full.bounces)
     return ChannelResult(estimate, naive, att, single, multiple, bounces, diagnostics, grid)
 
 
-def analyze(capture, *, estimator="fit", blur=None, strict=True, progress=None):
+def capture_slab(capture):
+    """The capture's tank as a ``Slab`` in pixels, or ``None`` without ``medium.height_mm`` and a pixel size."""
+    if capture.height_mm is None or capture.pixel_size_mm is None:
+        return None
+    px = capture.pixel_size_mm
+    return Slab(capture.height_mm / px, None if capture.sheet_mm is None else tuple(v / px for v in capture.sheet_mm))
+
+
+def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, progress=None):
     """Analyse every channel of ``capture`` (paper Sec. 5, with the separation modelled).
 
     Parameters
     ----------
     capture : Capture
+    model : {"auto", "plane", "slab"}
+        The forward model; ``auto`` is the slab when the capture gives
+        ``medium.height_mm`` and a pixel size, else the paper's plane.
     estimator : {"fit", "minmax"}
         Separation estimator; ``fit`` has no noise bias, ``minmax`` is the paper's.
     blur : float, optional
@@ -140,6 +171,11 @@ def analyze(capture, *, estimator="fit", blur=None, strict=True, progress=None):
         raise AnalysisError("a swept capture holds an inhomogeneous object: separate it (scatterscope separate); "
                             "the analysis fits one homogeneous medium")
     progress = progress or (lambda fraction, message: None)
+    slab = capture_slab(capture)
+    if model == "auto":
+        model = "plane" if slab is None else "slab"
+    if model == "slab" and slab is None:
+        raise AnalysisError("the slab model needs medium.height_mm and camera.pixel_size_mm in capture.toml")
     patterns = capture.patterns()
     start = time.perf_counter()
     progress(0.0, "separating")
@@ -163,7 +199,7 @@ def analyze(capture, *, estimator="fit", blur=None, strict=True, progress=None):
 
         channels.append(_channel(sep.single[..., c].astype(float), sep.multiple[..., c].astype(float),
                                  samples[..., c], capture.geometry, patterns, estimator, blur,
-                                 0.0 if capture.dtype.kind == "f" else 1.0, strict, report))
+                                 0.0 if capture.dtype.kind == "f" else 1.0, strict, report, model, slab))
         seconds[f"channel {c}"] = time.perf_counter() - t
     progress(1.0, "done")
-    return Result(channels, capture.unit, capture.to_px(1.0), estimator, seconds)
+    return Result(channels, capture.unit, capture.to_px(1.0), estimator, seconds, model)

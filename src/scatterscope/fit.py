@@ -29,8 +29,9 @@ from scipy import optimize
 
 from .separate import footprint_response, separate
 from .transport import render_bounces
+from .transport.slab import render_slab
 
-__all__ = ["AnalysisError", "Attenuation", "Estimate", "CaptureModel", "attenuation", "fit_naive", "fit_corrected",
+__all__ = ["AnalysisError", "Attenuation", "Estimate", "CaptureModel", "SlabCaptureModel", "attenuation", "fit_naive", "fit_corrected",
            "fit_weights", "estimate_blur", "entry_pixels", "landscape"]
 
 Z95 = 1.959963984540054
@@ -264,6 +265,42 @@ class CaptureModel:
         images = np.tensordot(self.pattern_images(sigma_t, g, blur), weights, axes=([1], [0]))
         sep = separate((im[..., None] for im in images), self.patterns, self.geometry, estimator=self.estimator)
         return sep.single[..., 0].astype(float), sep.multiple[..., 0].astype(float)
+
+
+class SlabCaptureModel(CaptureModel):
+    """``CaptureModel`` for the finite-height slab (``transport.slab``): one Monte Carlo run tallies every pattern.
+
+    The same seed for every ``(sigma_t, g, blur)`` (common random numbers) keeps the misfit smooth in them.
+    """
+
+    def __init__(self, geometry, patterns, estimator, bounces, slab, photons=1_000_000, seed=0):
+        super().__init__(geometry, patterns, estimator, bounces)
+        self.slab, self.photons, self.seed = slab, int(photons), int(seed)
+        self._full = {}
+
+    def _run(self, sigma_t, g, blur):
+        lit = [replace(p, blur=max(blur, 0.0)) for p in self.patterns]
+        runs = render_slab(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, pattern=lit + [None],
+                           photons=self.photons, seed=self.seed)
+        self.renders += 1
+        return np.stack([self.geometry.embed(r.unit_images) for r in runs])
+
+    def unit_images(self, sigma_t, g, pattern=None):
+        key = (float(sigma_t), float(g))
+        if key not in self._full:
+            if len(self._full) > 12:
+                self._full.clear()
+            self._full[key] = self._run(sigma_t, g, 0.0)[-1]
+        return self._full[key]
+
+    def pattern_images(self, sigma_t, g, blur):
+        key = (float(sigma_t), float(g), float(blur))
+        if key not in self._cache:
+            if len(self._cache) > 12:
+                self._cache.clear()
+            images = self._run(sigma_t, g, blur)
+            self._cache[key], self._full[key[:2]] = images[:-1], images[-1]
+        return self._cache[key]
 
 
 def _scaled_residual(models, data, weights):

@@ -49,7 +49,7 @@ def result_record(result, capture):
             "naive": _estimate_record(ch.naive, result.px_per_unit, intervals=False),
             "diagnostics": list(ch.diagnostics),
         })
-    return {"format": RESULT_FORMAT, "unit": result.unit, "capture": str(capture.folder), "model": "plane",
+    return {"format": RESULT_FORMAT, "unit": result.unit, "capture": str(capture.folder), "model": result.model,
             "estimator": result.estimator, "pixel_size_mm": capture.pixel_size_mm,
             "geometry": {"region": list(geo.region), "entry": [list(p) for p in geo.entry],
                          "direction_deg": geo.direction_deg, "shape": list(geo.shape)},
@@ -60,7 +60,7 @@ def result_record(result, capture):
 def summary_text(record, truth=None):
     """One screen: each channel's corrected and naive estimates, with intervals; ``truth`` adds a column."""
     unit = record["unit"]
-    lines = [f"scatterscope analyze: {record['capture']} ({record['estimator']} separation, plane model), "
+    lines = [f"scatterscope analyze: {record['capture']} ({record['estimator']} separation, {record['model']} model), "
              f"{sum(record['seconds'].values()):.1f} s"]
     for ch in record["channels"]:
         head = f" channel {ch['channel']}   {'corrected [95 % interval]':34s}  {'naive (paper)':>13s}"
@@ -107,10 +107,11 @@ def _figures(folder, record):
         d, profiles = viz.bounce_profiles(bounces, geo)
         viz.plot_bounce_profiles(d * px, profiles, out / f"bounce_profiles{tag}", length)
         stems.append(("Per-bounce profiles (Fig. 18)", f"bounce_profiles{tag}"))
-        name = "lightfield.h5" if len(record["channels"]) == 1 else f"lightfield{tag}.h5"
-        with h5py.File(folder / name) as f:
-            viz.plot_lightfields(f["images"][:], f["L"][:], f["theta"][:], out / f"lightfields{tag}")
-        stems.append(("Per-bounce light fields (Figs. 19-20)", f"lightfields{tag}"))
+        name = folder / ("lightfield.h5" if len(record["channels"]) == 1 else f"lightfield{tag}.h5")
+        if name.is_file():  # the plane model's; the slab's Monte Carlo keeps no light field
+            with h5py.File(name) as f:
+                viz.plot_lightfields(f["images"][:], f["L"][:], f["theta"][:], out / f"lightfields{tag}")
+            stems.append(("Per-bounce light fields (Figs. 19-20)", f"lightfields{tag}"))
         land = ch["landscape"]
         viz.plot_landscape(land["g"], land["sigma_s"], np.array(land["relative_misfit"]), (ch["g"], ch["sigma_s"]),
                            out / f"landscape{tag}", record["unit"])

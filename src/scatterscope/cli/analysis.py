@@ -20,6 +20,8 @@ from .separation import write_separation
 def add_parsers(sub):
     a = sub.add_parser("analyze", help="estimate sigma_t, sigma_s and g of a capture and decompose it bounce by bounce")
     a.add_argument("capture", help="capture folder (with capture.toml)")
+    a.add_argument("--model", choices=("auto", "plane", "slab"), default="auto",
+                   help="forward model: the slab when capture.toml gives medium.height_mm (default), else the paper's plane")
     a.add_argument("--estimator", choices=("fit", "minmax"), default="fit",
                    help="separation estimator (default fit: no noise bias; minmax is the paper's)")
     a.add_argument("--blur", type=float, help="the projector's blur across the stripes, px, if known (default: fitted)")
@@ -76,6 +78,8 @@ def write_analysis(folder, result, record, captured):
     for k in range(min(len(i) for i in images)):
         write_tiff(folder / f"bounce_{k + 1}.tiff", _stacked([i[k] for i in images]))
     for c, ch in enumerate(channels):
+        if getattr(ch.bounces, "unit_lightfields", None) is None:
+            continue  # the slab's Monte Carlo keeps no light field
         name = "lightfield.h5" if len(channels) == 1 else f"lightfield_{'RGB'[c]}.h5"
         write_lightfield(folder / name, ch.bounces, ch.estimate.sigma_s, unit_scale=result.px_per_unit,
                          attrs={"unit": result.unit, "method": "solver", "scale_c": ch.estimate.c,
@@ -86,7 +90,8 @@ def run_analyze(args):
     cap = read_capture(args.capture)
     out = args.out or Path(f"analysis-{Path(args.capture).resolve().name}")
     with output_folder(out, force=args.force) as tmp:
-        result = analyze(cap, estimator=args.estimator, blur=args.blur, strict=not args.force, progress=Progress())
+        result = analyze(cap, model=args.model, estimator=args.estimator, blur=args.blur, strict=not args.force,
+                         progress=Progress())
         record = result_record(result, cap)
         write_analysis(tmp, result, record, cap.read(cap.images[0])[0])
         build_report(tmp)

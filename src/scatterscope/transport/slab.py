@@ -22,7 +22,9 @@ each pixel:
   order. Run at albedo 1, order ``k`` is ``sigma_t^k`` times the image at
   ``sigma_s = 1``, so any ``sigma_s`` is a weighting (Sec. 5.3). The HG
   directions are drawn by inverting its CDF, so with the same seed the
-  paths move smoothly with ``g`` (common random numbers).
+  paths move smoothly with ``g`` (common random numbers). The photons do
+  not depend on the pattern, only their weights do, so one run tallies
+  every pattern of a capture.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from numba import njit, prange
 from ..medium import Medium
 from ..phase import henyey_greenstein
 from .beam import beam_fluence
-from .montecarlo import _lit, _uniform
+from .montecarlo import _uniform
 
 __all__ = ["Slab", "SlabBounces", "slab_single", "render_slab"]
 
@@ -147,19 +149,43 @@ def _turn(dx, dy, dz, mu, phi):
     return nx, ny, nz
 
 
+@njit(cache=True)
+def _irradiance(u, code, width, shift, blur):
+    """Compiled twin of ``Pattern.irradiance`` with blur (code 0: all lit, 1 stripes, 2 sine)."""
+    if code == 0:
+        return 1.0
+    phase = (u - shift) % (2.0 * width)
+    if code == 2:
+        damp = math.exp(-0.5 * (math.pi * blur / width) ** 2)
+        return 0.5 * (1.0 + damp * math.cos(math.pi * phase / width))
+    if blur == 0.0:
+        return 1.0 if phase < width else 0.0
+    reach = int(math.ceil(6.0 * blur / (2.0 * width))) + 1
+    z = math.sqrt(0.5) / blur
+    total = 0.0
+    for m in range(-reach, reach + 1):
+        a = phase - 2.0 * width * m
+        total += 0.5 * (math.erf(z * a) - math.erf(z * (a - width)))
+    return total
+
+
 @njit(parallel=True, cache=True)
-def _trace(out, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, pattern):
-    batches, bounces, ny, nx = out.shape
+def _trace(out, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, patterns):
+    """Trace photons once and tally every pattern: ``out[batch, pattern, order, y, x]``."""
+    batches, n_patterns, bounces, ny, nx = out.shape
     ex, ey, tx, ty, length = entry
     norm = (1.0 - g * g) / (4.0 * math.pi)
     for b in prange(batches):
         state = np.array([seeds[b]], dtype=np.uint64)
         img = out[b]
+        lit = np.empty(n_patterns)
         for _ in range(per_batch):
             u = length * _uniform(state)
-            w = w0 * _lit(u, int(pattern[0]), pattern[1], pattern[2])
-            if w == 0.0:
+            for q in range(n_patterns):
+                lit[q] = _irradiance(u, int(patterns[q, 0]), patterns[q, 1], patterns[q, 2], patterns[q, 3])
+            if lit.max() == 0.0:
                 continue
+            w = w0
             px, py = ex + u * tx, ey + u * ty
             pz = band[0] + (band[1] - band[0]) * _uniform(state)
             dx, dy, dz = wx, wy, 0.0
@@ -175,7 +201,9 @@ def _trace(out, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, patter
                 if 0 <= ix < nx and 0 <= iy < ny and 0.0 <= pz <= h:
                     # next event toward the camera, straight up (albedo 1: weights of sigma_s = sigma_t)
                     p_up = norm / (1.0 + g * g - 2.0 * g * dz) ** 1.5
-                    img[k, iy, ix] += w * p_up * math.exp(-sigma_t * (h - pz))
+                    e = w * p_up * math.exp(-sigma_t * (h - pz))
+                    for q in range(n_patterns):
+                        img[q, k, iy, ix] += e * lit[q]
                 mu = _hg_cos(g, _uniform(state))
                 dx, dy, dz = _turn(dx, dy, dz, mu, 2.0 * math.pi * _uniform(state))
 
@@ -193,8 +221,9 @@ def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, phot
     g : float
         HG mean cosine (3-D).
     bounces : int
-    pattern : Pattern, optional
-        Lit entry rays (sharp patterns only).
+    pattern : Pattern, or list of Pattern, optional
+        Lit entry rays; all by default. A list is traced once and tallied
+        for every pattern (one ``SlabBounces`` each, same paths).
     photons, seed, batches
         Monte Carlo size, stream and independent batches (>= 2, for the noise).
     exact_first : bool
@@ -202,28 +231,31 @@ def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, phot
 
     Returns
     -------
-    SlabBounces
+    SlabBounces, or a list of them for a list of patterns
     """
     if not (math.isfinite(sigma_t) and sigma_t > 0):
         raise ValueError(f"sigma_t must be > 0, got {sigma_t!r}")
-    if pattern is not None and pattern.blur:
-        raise ValueError("the slab Monte Carlo lights sharp patterns only")
+    many = isinstance(pattern, (list, tuple))
+    patterns = list(pattern) if many else [pattern]
     batches, bounces = int(batches), int(bounces)
     per_batch = max(1, int(photons) // batches)
     (ex, ey), (tx, ty) = geometry.local_entry()
     z0, z1 = slab.band
     w0 = geometry.beam_width * (z1 - z0) / per_batch
-    code = (0.0, 0.0, 0.0) if pattern is None else (float(pattern.code), pattern.width, pattern.shift)
-    out = np.zeros((batches, bounces, geometry.ny, geometry.nx))
+    table = np.array([(0.0, 1.0, 0.0, 0.0) if p is None else (float(p.code), p.width, p.shift, p.blur) for p in patterns])
+    out = np.zeros((batches, len(patterns), bounces, geometry.ny, geometry.nx))
     seeds = np.random.SeedSequence(int(seed)).generate_state(batches, dtype=np.uint64)
     wx, wy = geometry.direction
     _trace(out, seeds, per_batch, (ex, ey, tx, ty, geometry.entry_length), wx, wy, w0, (z0, z1),
-           float(slab.height), float(sigma_t), float(g), code)
+           float(slab.height), float(sigma_t), float(g), table)
     # albedo 1 makes order k the image at sigma_s = sigma_t: divide by sigma_t^k for sigma_s = 1
-    scale = float(sigma_t) ** -np.arange(1, bounces + 1)
-    images = out.mean(axis=0) * scale[:, None, None]
-    stderr = out.std(axis=0, ddof=1) / math.sqrt(batches) * scale[:, None, None]
-    if exact_first:
-        images[0] = slab_single(Medium(sigma_t, 1.0, g), geometry, slab, pattern=pattern) / sigma_t
-        stderr[0] = 0.0
-    return SlabBounces(float(sigma_t), float(g), geometry, slab, images, stderr, per_batch * batches)
+    scale = (float(sigma_t) ** -np.arange(1, bounces + 1))[:, None, None]
+    results = []
+    for q, p in enumerate(patterns):
+        images = out[:, q].mean(axis=0) * scale
+        stderr = out[:, q].std(axis=0, ddof=1) / math.sqrt(batches) * scale
+        if exact_first:
+            images[0] = slab_single(Medium(sigma_t, 1.0, g), geometry, slab, pattern=p) / sigma_t
+            stderr[0] = 0.0
+        results.append(SlabBounces(float(sigma_t), float(g), geometry, slab, images, stderr, per_batch * batches))
+    return results if many else results[0]
