@@ -517,7 +517,9 @@ def fit_naive(single, multiple, sigma_t, model):
     cache = {}
 
     def inner(g):
-        units = cache.setdefault(float(g), model.unit_images(sigma_t, g))
+        if float(g) not in cache:
+            cache[float(g)] = model.unit_images(sigma_t, g)
+        units = cache[float(g)]
         a = float(np.sum(w1 * np.nan_to_num(single) * units[0]) / np.sum(w1 * units[0] ** 2))
         higher = units[1:]
 

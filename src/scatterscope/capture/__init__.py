@@ -223,16 +223,18 @@ class Capture:
             "medium": {"region": list(self.geometry.region), "height_mm": self.height_mm},
             "light": {"entry": [list(start), list(end)], "direction_deg": self.geometry.direction_deg,
                       "black_level": self.projector_black, "sheet_mm": None if self.sheet_mm is None else list(self.sheet_mm)},
-            "patterns": {"kind": self.kind, "width_px": self.width_px}, **self._image_tables(),
+            **self._image_tables(),
         }
 
     def _image_tables(self):
+        """``[patterns]`` with the images, or ``[patterns]`` and ``[sweep]`` for a swept capture."""
+        patterns = {"kind": self.kind, "width_px": self.width_px}
         if self.sweep is None:
-            return {"patterns": {"kind": self.kind, "width_px": self.width_px,
-                                 "images": [self._name(p) for p in self.images],
+            return {"patterns": {**patterns, "images": [self._name(p) for p in self.images],
                                  "full": None if self.full is None else self._name(self.full)}}
         fulls = [f for _, _, f in self.sweep]
-        return {"sweep": {"positions_mm": [pos for pos, _, _ in self.sweep],
+        return {"patterns": patterns,
+                "sweep": {"positions_mm": [pos for pos, _, _ in self.sweep],
                           "images": [[self._name(p) for p in images] for _, images, _ in self.sweep],
                           "full": None if None in fulls else [self._name(f) for f in fulls]}}
 

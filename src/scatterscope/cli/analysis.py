@@ -99,6 +99,7 @@ def run_analyze(args):
         print(json.dumps(record, indent=1))
     else:
         print(summary_text(record))
-        print(f"\nwrote result.json, single.tiff, multiple.tiff, bounce_1..{result.channels[0].estimate.bounces}.tiff "
-              f"and the light fields to {out}")
+        fields = ", lightfield.h5" if result.model == "plane" else ""
+        print(f"\nwrote result.json, single.tiff, multiple.tiff, bounce_1..{result.channels[0].estimate.bounces}.tiff"
+              f"{fields}, report.html and figures/ to {out}")
     return record
