@@ -90,14 +90,19 @@ def _bounce_count(medium, geometry, tol=1e-4):
     return render_bounces(medium, geometry, bounces=200, tol=tol, supersample=1, n_angles=32).n_bounces + 2
 
 
-SLAB_BOUNCES = 16  # orders tallied by the slab Monte Carlo: 0.6^16 of the light is left (milk-b's ratio)
+def _slab_bounce_count(sigma_t, geometry, slab, tol=1e-4, albedo=0.95, g=0.5):
+    """Orders until one holds at most ``tol`` of the light, for a generous guess of the medium (a quick Monte Carlo)."""
+    light = render_slab(sigma_t, geometry, slab, g=g, bounces=60, photons=40_000).images(albedo * sigma_t).sum(axis=(1, 2))
+    share = light / np.cumsum(light)
+    return int(np.argmax(share <= tol)) + 2 if (share <= tol).any() else 60
 
 
 def _models(model, att, geometry, patterns, estimator, slab):
-    """The final and the search model, and the bounces they sum."""
+    """The final and the search model; their ``bounces`` are decided by convergence."""
     if model == "slab":
-        return (SlabCaptureModel(geometry, patterns, estimator, SLAB_BOUNCES, slab, photons=1_000_000),
-                SlabCaptureModel(geometry, patterns, estimator, SLAB_BOUNCES, slab, photons=200_000))
+        count = _slab_bounce_count(att.sigma_t, geometry, slab)
+        return (SlabCaptureModel(geometry, patterns, estimator, count, slab, photons=1_000_000),
+                SlabCaptureModel(geometry, patterns, estimator, count, slab, photons=200_000))
     count = _bounce_count(Medium(att.sigma_t, 0.95, 0.5), geometry)
     return (CaptureModel(geometry, patterns, estimator, count),
             CaptureModel(geometry, patterns, estimator, count, supersample=1, n_angles=32))
