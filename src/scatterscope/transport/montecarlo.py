@@ -46,14 +46,23 @@ def _uniform(state):
 
 
 @njit(cache=True)
-def _lit(u, code, width, shift):
-    """Compiled twin of ``Pattern.irradiance`` (code 0: all lit, 1 stripes, 2 sine)."""
+def _irradiance(u, code, width, shift, blur):
+    """Compiled twin of ``Pattern.irradiance`` with blur (code 0: all lit, 1 stripes, 2 sine)."""
     if code == 0:
         return 1.0
     phase = (u - shift) % (2.0 * width)
-    if code == 1:
+    if code == 2:
+        damp = math.exp(-0.5 * (math.pi * blur / width) ** 2)
+        return 0.5 * (1.0 + damp * math.cos(math.pi * phase / width))
+    if blur == 0.0:
         return 1.0 if phase < width else 0.0
-    return 0.5 * (1.0 + math.cos(math.pi * phase / width))
+    reach = int(math.ceil(6.0 * blur / (2.0 * width))) + 1
+    z = math.sqrt(0.5) / blur
+    total = 0.0
+    for m in range(-reach, reach + 1):
+        a = phase - 2.0 * width * m
+        total += 0.5 * (math.erf(z * a) - math.erf(z * (a - width)))
+    return total
 
 
 def _guide_table(cdf, size=16384):
@@ -84,7 +93,7 @@ def _trace(out, counts, seeds, n_photons, entry, theta0, w0, sigma_t, albedo, ca
         collisions = 0
         for _ in range(n_photons):
             u = _uniform(state) * length
-            w = w0 * _lit(u, int(code), width, shift)
+            w = w0 * _irradiance(u, int(code), width, shift, 0.0)
             if w == 0.0:
                 continue
             x, y = ex + u * tx, ey + u * ty

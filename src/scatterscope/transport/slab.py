@@ -38,7 +38,7 @@ from numba import njit, prange
 from ..medium import Medium
 from ..phase import henyey_greenstein
 from .beam import beam_fluence
-from .montecarlo import _uniform
+from .montecarlo import _irradiance, _uniform
 
 __all__ = ["Slab", "SlabBounces", "slab_single", "render_slab"]
 
@@ -147,26 +147,6 @@ def _turn(dx, dy, dz, mu, phi):
     ny = sin_t * (dy * dz * cp + dx * sp) / a + dy * mu
     nz = -sin_t * a * cp + dz * mu
     return nx, ny, nz
-
-
-@njit(cache=True)
-def _irradiance(u, code, width, shift, blur):
-    """Compiled twin of ``Pattern.irradiance`` with blur (code 0: all lit, 1 stripes, 2 sine)."""
-    if code == 0:
-        return 1.0
-    phase = (u - shift) % (2.0 * width)
-    if code == 2:
-        damp = math.exp(-0.5 * (math.pi * blur / width) ** 2)
-        return 0.5 * (1.0 + damp * math.cos(math.pi * phase / width))
-    if blur == 0.0:
-        return 1.0 if phase < width else 0.0
-    reach = int(math.ceil(6.0 * blur / (2.0 * width))) + 1
-    z = math.sqrt(0.5) / blur
-    total = 0.0
-    for m in range(-reach, reach + 1):
-        a = phase - 2.0 * width * m
-        total += 0.5 * (math.erf(z * a) - math.erf(z * (a - width)))
-    return total
 
 
 @njit(parallel=True, cache=True)
