@@ -1,6 +1,7 @@
 """Separation of single and multiple scattering against simulated truth and the Mitsuba renders."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -45,7 +46,7 @@ def test_errors_shrink_as_the_stripes_get_finer():
 
 def test_projector_black_level_is_removed_exactly():
     b = 0.05
-    dark = simulate(MEDIUM, GEO, width=4, shifts=8, rig=Rig(**{**CLEAN.__dict__, "projector_black": b}))
+    dark = simulate(MEDIUM, GEO, width=4, shifts=8, rig=replace(CLEAN, projector_black=b))
     ideal = simulate(MEDIUM, GEO, width=4, shifts=8, rig=CLEAN)
     for estimator in ("minmax", "fit"):
         want = separate(channels(ideal.clean), ideal.patterns, GEO, estimator=estimator)

@@ -1,6 +1,7 @@
 """The virtual lab: simulated captures read back, obey linearity, and match the Mitsuba single scattering."""
 
 import json
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -30,7 +31,7 @@ def test_default_geometry_lights_the_wall_the_rays_come_from():
 
 @pytest.mark.parametrize("kind, shifts, blur", [("stripes", 8, 0.0), ("stripes", 4, 1.5), ("sine", 3, 0.0), ("sine", 6, 1.0)])
 def test_pattern_images_over_a_period_sum_to_the_full_image_times_the_duty_cycle(kind, shifts, blur):
-    sim = simulate(MEDIUM, GEO, width=3, shifts=shifts, kind=kind, rig=Rig(**{**CLEAN.__dict__, "blur_px": blur}))
+    sim = simulate(MEDIUM, GEO, width=3, shifts=shifts, kind=kind, rig=replace(CLEAN, blur_px=blur))
     full = sim.bounces.sum(axis=0)
     assert rel(sim.clean.sum(axis=0), 0.5 * shifts * full) < 1e-4
     assert rel(sim.full.astype(float), full) < 1e-6  # float32 output, no noise
@@ -38,7 +39,7 @@ def test_pattern_images_over_a_period_sum_to_the_full_image_times_the_duty_cycle
 
 def test_projector_black_level_mixes_in_the_full_image():
     b = 0.05
-    dark = simulate(MEDIUM, GEO, width=4, shifts=4, rig=Rig(**{**CLEAN.__dict__, "projector_black": b}))
+    dark = simulate(MEDIUM, GEO, width=4, shifts=4, rig=replace(CLEAN, projector_black=b))
     sharp = simulate(MEDIUM, GEO, width=4, shifts=4, rig=CLEAN)
     # Each image is (1 - b) I_k + b I_full; the scale is set by the same full image in both.
     expect = (1 - b) * sharp.clean + b * sharp.bounces.sum(axis=0)
@@ -48,7 +49,7 @@ def test_projector_black_level_mixes_in_the_full_image():
 def test_blur_washes_out_fine_stripes():
     contrast = []
     for blur in (0.0, 1.0, 3.0):
-        sim = simulate(MEDIUM, GEO, width=2, shifts=4, rig=Rig(**{**CLEAN.__dict__, "blur_px": blur}))
+        sim = simulate(MEDIUM, GEO, width=2, shifts=4, rig=replace(CLEAN, blur_px=blur))
         near = sim.clean[:, 8:22, 1:4]
         contrast.append(((near.max(0) - near.min(0)) / near.max(0)).mean())
     assert contrast[0] > contrast[1] > contrast[2] and contrast[2] < 0.05

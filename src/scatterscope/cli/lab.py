@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -130,7 +131,7 @@ def write_simulation(folder, plan, sims, media, rig, seconds):
         **_medium_record(media[0], plan.to_px(1.0)),
         "scale_dn_per_unit_light": sim.scale, "bounces_rendered": int(sim.bounces.shape[0]),
         "energy_per_bounce": [float(e) for e in sim.bounces.sum(axis=(1, 2)) / sim.bounces.sum()],
-        "rig": {**rig.__dict__},
+        "rig": asdict(rig),
         "patterns": {"kind": plan.kind, "width_px": plan.width_px, "shift_px": plan.shift_px,
                      "shifts": [p.shift for p in sim.patterns]},
         "truth_files": {"bounce_k.tiff": "light scattered exactly k times (k <= 6), full illumination, noise-free",
@@ -161,7 +162,7 @@ def plan_widths(args):
     with output_folder(args.out, force=args.force) as tmp:
         plot_width_study(study, tmp / "width_study", blur=rig.blur_px)
         record = {"format": "scatterscope-plan/1", "unit": plan.unit, "sigma_t": args.sigma_t, "albedo": args.albedo,
-                  "g": args.g, "rig": {**rig.__dict__}, "estimator": args.estimator,
+                  "g": args.g, "rig": asdict(rig), "estimator": args.estimator,
                   "widths_px": study.widths.tolist(), "single_error": study.single_error.tolist(),
                   "multiple_error": study.multiple_error.tolist(), "single_bias": study.single_bias.tolist(),
                   "recommended_width_px": study.recommended,
