@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .fit import (AnalysisError, CaptureModel, SlabCaptureModel, attenuation, entry_pixels, estimate_blur,
-                  fit_corrected, fit_naive, landscape)
+                  fit_corrected, fit_naive, landscape, separated_components)
 from .medium import Medium
 from .separate import separate
 from .transport import render_bounces
@@ -43,6 +43,10 @@ class ChannelResult:
         What was doubtful (empty when all checks passed).
     landscape : (g, sigma_s, misfit)
         The corrected misfit around the estimate (``fit.landscape``), 1/px.
+    candidates : (g, S, M)
+        For the viewer: candidate ``g`` around the estimate and, for each,
+        every bounce's share of the modelled separation
+        (``fit.separated_components``), float32 ``(n_g, K, rows, cols)``.
     """
 
     estimate: object
@@ -53,6 +57,7 @@ class ChannelResult:
     bounces: object
     diagnostics: list
     landscape: tuple
+    candidates: tuple = ()
 
     def bounce_images(self):
         """Per-bounce images ``c sigma_s^k I_k^(g)`` in the capture's units, (K, rows, cols) (Eq. 11)."""
@@ -73,7 +78,7 @@ class Result:
     estimator : str
         The separation estimator used.
     seconds : dict
-        Time per stage.
+        Time per stage, s (summed over the channels).
     model : {"plane", "slab"}
     """
 
@@ -115,8 +120,17 @@ def _decomposition(model, estimate, geometry, slab, count):
     return render_bounces(Medium(estimate.sigma_t, estimate.albedo, estimate.g), geometry, bounces=count, lightfields=True)
 
 
-def _channel(single, multiple, samples, geometry, patterns, estimator, blur, quantum, strict, progress, model, slab):
+def _channel(single, multiple, samples, geometry, patterns, estimator, blur, quantum, strict, progress, model, slab,
+             seconds):
+    """One channel's analysis; ``seconds`` gets the time of each stage."""
     diagnostics = []
+    clock = [time.perf_counter()]
+
+    def stage(name):
+        now = time.perf_counter()
+        seconds[name] = seconds.get(name, 0.0) + now - clock[0]
+        clock[0] = now
+
     fit_blur = blur is None
     search_blur = False
     if fit_blur:
@@ -125,8 +139,10 @@ def _channel(single, multiple, samples, geometry, patterns, estimator, blur, qua
         blur = blur or 0.0
     att = attenuation(single, geometry, quantum=quantum, strict=strict, diagnostics=diagnostics)
     full, search = _models(model, att, geometry, patterns, estimator, slab)
+    stage("attenuation (Eq. 9)")
     progress(0.1, "naive fit (paper Eqs. 9-10)")
     naive = fit_naive(single, multiple, att.sigma_t, full)
+    stage("naive fit (Eq. 10)")
     progress(0.2, "fitting the modelled separation")
     estimate = fit_corrected(single, multiple, full, naive, blur=blur, fit_blur=fit_blur, search_blur=search_blur,
                              search=search, progress=progress)
@@ -134,11 +150,24 @@ def _channel(single, multiple, samples, geometry, patterns, estimator, blur, qua
         diagnostics.append(f"sigma_s reached its bound sigma_t (albedo {estimate.albedo:.4f}): the fit wants a medium that absorbs nothing")
     if abs(estimate.g) >= 0.949:
         diagnostics.append(f"g reached its bound ({estimate.g:.3f})")
+    stage("corrected fit")
     progress(0.85, "mapping the fit landscape")
     grid = landscape(single, multiple, search, estimate)
+    stage("landscape")
     progress(0.9, "rendering the decomposition")
     bounces = _decomposition(model, estimate, geometry, slab, full.bounces)
-    return ChannelResult(estimate, naive, att, single, multiple, bounces, diagnostics, grid)
+    stage("decomposition (Eq. 11)")
+    candidates = _candidates(full, estimate, grid[0])
+    stage("viewer candidates")
+    return ChannelResult(estimate, naive, att, single, multiple, bounces, diagnostics, grid, candidates)
+
+
+def _candidates(model, estimate, g_grid, count=5):
+    """Every other ``g`` of the landscape with each bounce's separated share, on the final model."""
+    g = g_grid[::max(1, (len(g_grid) - 1) // (count - 1))]
+    parts = [separated_components(model, estimate.sigma_t, gi, estimate.blur) for gi in g]
+    return (np.asarray(g, float), np.stack([p[0] for p in parts]).astype(np.float32),
+            np.stack([p[1] for p in parts]).astype(np.float32))
 
 
 def capture_slab(capture):
@@ -197,14 +226,12 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
     seconds = {"separate": time.perf_counter() - start}
     channels = []
     for c in range(capture.channels):
-        t = time.perf_counter()
 
         def report(fraction, message, c=c):
             progress((c + fraction) / capture.channels, f"channel {c}: {message}")
 
         channels.append(_channel(sep.single[..., c].astype(float), sep.multiple[..., c].astype(float),
                                  samples[..., c], capture.geometry, patterns, estimator, blur,
-                                 0.0 if capture.dtype.kind == "f" else 1.0, strict, report, model, slab))
-        seconds[f"channel {c}"] = time.perf_counter() - t
+                                 0.0 if capture.dtype.kind == "f" else 1.0, strict, report, model, slab, seconds))
     progress(1.0, "done")
     return Result(channels, capture.unit, capture.to_px(1.0), estimator, seconds, model)

@@ -32,7 +32,7 @@ from .transport import render_bounces
 from .transport.slab import render_slab
 
 __all__ = ["AnalysisError", "Attenuation", "Estimate", "CaptureModel", "SlabCaptureModel", "attenuation", "fit_naive", "fit_corrected",
-           "fit_weights", "estimate_blur", "entry_pixels", "landscape"]
+           "fit_weights", "estimate_blur", "entry_pixels", "landscape", "separated_components"]
 
 Z95 = 1.959963984540054
 
@@ -429,6 +429,22 @@ def landscape(single, multiple, model, estimate, n_g=9, n_s=21):
     misfit = np.array([[float(np.sum(objective.at(estimate.sigma_t, gi, si, estimate.blur)[1] ** 2)) for si in sigma_s]
                        for gi in g])
     return g, sigma_s, misfit / misfit.min()
+
+
+def separated_components(model, sigma_t, g, blur=0.0):
+    """Each bounce's share of the modelled separation, per unit scale ``c`` at ``sigma_s = 1``.
+
+    Returns ``(S, M)``, each ``(K, rows, cols)``: bounce ``k`` alone
+    separated. The ``fit`` and harmonic estimators are linear in the images,
+    so ``model.separated(sigma_t, g, sigma_s, blur)`` is ``sum_k sigma_s^k
+    (S_k, M_k)`` (Sec. 5.3, through the separation); for ``minmax`` it is an
+    approximation. ``S_k + M_k`` is bounce ``k`` under full illumination.
+    """
+    images = model.pattern_images(sigma_t, g, blur)
+    parts = [separate((im[..., None] for im in images[:, k]), model.patterns, model.geometry, estimator=model.estimator)
+             for k in range(images.shape[1])]
+    return (np.stack([p.single[..., 0] for p in parts]).astype(float),
+            np.stack([p.multiple[..., 0] for p in parts]).astype(float))
 
 
 def _bounded(theta):

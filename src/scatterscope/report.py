@@ -121,15 +121,23 @@ def _figures(folder, record):
 
 
 def build_report(folder):
-    """Write ``report.html`` (self-contained: figures embedded, no network) and ``figures/`` for a result folder."""
+    """Write ``report.html`` (self-contained: figures embedded, no network), ``figures/`` and, from
+    ``viewer.h5``, ``viewer.html`` for a result folder."""
     import base64
     import html
     import json
 
+    from .viewer import build_viewer
+
     record = json.loads((folder / "result.json").read_text())
     made = _figures(folder, record)
+    viewer = ""
+    if (folder / "viewer.h5").is_file():
+        size = build_viewer(folder)
+        viewer = (f" The interactive <a href='viewer.html'>viewer</a> ({size / 1e6:.1f} MB) recombines the bounces "
+                  "for any sigma_s and shows their angular distributions.")
     parts = [f"<h1>scatterscope analysis</h1><p>{html.escape(record['capture'])} &mdash; {record['estimator']} "
-             f"separation, {record['model']} model, coefficients in {record['unit']}.</p>"]
+             f"separation, {record['model']} model, coefficients in {record['unit']}.{viewer}</p>"]
     for c, ch in enumerate(record["channels"]):
         rows = "".join(
             f"<tr><td>{name}</td><td>{ch[name]:.4f}</td><td>[{ch['intervals_95'][name][0]:.4f}, "

@@ -139,7 +139,8 @@ def plot_bounce_profiles(distance, profiles, stem, length_unit="px", bounces=8):
     for k, prof in enumerate(profiles, start=1):
         norm = prof / prof.max()
         peaks.append(float(distance[int(np.argmax(prof))]))
-        ax.plot(distance, norm, color=LINES[(k - 1) % len(LINES)], lw=1.5, label=f"bounce {k}")
+        ax.plot(distance, norm, "-" if k <= len(LINES) else "--", color=LINES[(k - 1) % len(LINES)], lw=1.5,
+                label=f"bounce {k}")
     ax.set_xlabel(f"distance from the entry ({length_unit})")
     ax.set_ylabel("I_k along the rays / its peak")
     ax.set_title("Per-bounce profiles for the fitted medium", fontsize=10)
@@ -161,12 +162,17 @@ def plot_lightfields(images, fields, theta, stem, grid=(4, 3), bounces=4):
     ny, nx = images.shape[1:]
     xs = ((np.arange(grid[0]) + 0.5) * nx / grid[0]).astype(int)
     ys = ((np.arange(grid[1]) + 0.5) * ny / grid[1]).astype(int)
-    fig, axes = plt.subplots(1, k_max, figsize=(4.2 * k_max, 3.6), dpi=110, squeeze=False)
+    cols = min(k_max, 2)
+    rows = -(-k_max // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(6.0 * cols, 3.2 * rows * max(ny / nx, 0.5) + 1.0), dpi=110,
+                             squeeze=False)
     glyphs = {}
     radius = 0.45 * min(nx / grid[0], ny / grid[1])
     ang = np.append(theta, theta[0])
+    for ax in axes.flat[k_max:]:
+        ax.set_visible(False)
     for k in range(k_max):
-        ax = axes[0, k]
+        ax = axes.flat[k]
         _image_panel(ax, fig, images[k], f"bounce {k + 1}", "I_k (linear)")
         for x in xs:
             for y in ys:

@@ -13,6 +13,7 @@ from ..capture import read_capture
 from ..report import build_report, result_record, summary_text
 from ..separate import Separation
 from ..store import output_folder, write_lightfield, write_tiff
+from ..viewer import viewer_arrays, write_viewer_data
 from ._args import UsageError
 from .separation import write_separation
 
@@ -67,7 +68,7 @@ def _stacked(arrays):
 
 
 def write_analysis(folder, result, record, captured):
-    """``result.json``, the first captured image, the separation, ``bounce_k.tiff`` and the light fields of every channel."""
+    """``result.json``, the first captured image, the separation, ``bounce_k.tiff``, the light fields and the viewer's data."""
     (folder / "result.json").write_text(json.dumps(record, indent=1) + "\n")
     write_tiff(folder / "capture_image.tiff", _stacked([captured[..., c] for c in range(captured.shape[-1])]))
     channels = result.channels
@@ -84,6 +85,7 @@ def write_analysis(folder, result, record, captured):
         write_lightfield(folder / name, ch.bounces, ch.estimate.sigma_s, unit_scale=result.px_per_unit,
                          attrs={"unit": result.unit, "method": "solver", "scale_c": ch.estimate.c,
                                 "note": "multiply L and images by scale_c for the capture's units"})
+    write_viewer_data(folder / "viewer.h5", [viewer_arrays(ch, ch.bounces.geometry) for ch in channels])
 
 
 def run_analyze(args):

@@ -1,0 +1,128 @@
+"""The interactive viewer: its data recombine as the analysis does, and the page in Chromium shows what Python computes."""
+
+import math
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scatterscope import Geometry, Pattern
+from scatterscope.cli import main
+from scatterscope.fit import CaptureModel, separated_components
+from scatterscope.viewer import angular, read_viewer_data, recombine
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.fixture(scope="module")
+def analysis(tmp_path_factory):
+    root = tmp_path_factory.mktemp("viewer")
+    cap = root / "cap"
+    assert main(["simulate", "--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3", "--size", "40x30",
+                 "--no-noise", "--bits", "32", "--blur", "0", "--out", str(cap)]) == 0
+    out = root / "an"
+    assert main(["analyze", str(cap), "--out", str(out)]) == 0
+    return out
+
+
+def test_bounce_shares_recombine_to_the_modelled_separation():
+    """The fit estimator is linear, so the separation of the sum is the sum of the bounces' separations (Sec. 5.3)."""
+    geo = Geometry(region=(0, 0, 24, 16), entry=((0, 2), (0, 14)), direction_deg=0.0)
+    patterns = [Pattern(2, shift) for shift in range(4)]
+    model = CaptureModel(geo, patterns, "fit", 6, supersample=1, n_angles=16)
+    s_parts, m_parts = separated_components(model, 0.2, 0.4)
+    for sigma_s in (0.05, 0.15):
+        single, multiple = model.separated(0.2, 0.4, sigma_s)
+        w = sigma_s ** np.arange(1, 7)
+        assert np.allclose(np.tensordot(w, s_parts, axes=1), single, rtol=1e-5, atol=1e-6 * single.max())
+        assert np.allclose(np.tensordot(w, m_parts, axes=1), multiple, rtol=1e-5, atol=1e-6 * multiple.max())
+    full = model.unit_images(0.2, 0.4)  # each bounce's I1 + IM is that bounce under full illumination
+    assert np.abs(s_parts + m_parts - full).max() <= 2e-3 * full.max()
+
+
+def test_viewer_residual_is_smallest_at_the_fitted_sigma_s(analysis):
+    data = read_viewer_data(analysis / "viewer.h5")[0]
+    a = data["attrs"]
+    fitted = int(np.argmin(np.abs(data["g"] - a["g"])))
+    at_fit = recombine(data, fitted, a["sigma_s"])
+    assert at_fit["residual"] < 2e-4 and abs(at_fit["c"] / a["c"] - 1) < 1e-3
+    scan = np.linspace(0.8, 1.2, 41) * a["sigma_s"]
+    residuals = [recombine(data, fitted, s)["residual"] for s in scan]
+    assert abs(scan[int(np.argmin(residuals))] / a["sigma_s"] - 1) <= 0.01
+    others = [recombine(data, i, a["sigma_s"])["residual"] for i in range(len(data["g"])) if i != fitted]
+    assert min(others) > 10 * at_fit["residual"]  # the other g candidates fit worse
+
+
+def test_viewer_is_self_contained(analysis):
+    page = (analysis / "viewer.html").read_text()
+    assert "http://" not in page and "https://" not in page and "<script src" not in page
+    assert "viewer.html" in (analysis / "report.html").read_text()
+
+
+def _browser():
+    if CHROMIUM is None:
+        pytest.skip("NO CHROMIUM: the viewer's browser test did not run (install Debian's chromium; .ci/run does)")
+    playwright = pytest.importorskip("playwright.sync_api", reason="NO PLAYWRIGHT: the viewer's browser test did not run")
+    return playwright.sync_playwright()
+
+
+def _check_state(page, data, px_per_unit):
+    state = page.evaluate("({s: viewer.state.sigmaS, g: viewer.state.gIndex, b: viewer.state.bounce, c: viewer.state.c,"
+                          " r: viewer.state.residual, rm: viewer.state.residualMultiple,"
+                          " image: Array.from(viewer.state.image), shown: document.getElementById('residual_multiple').textContent})")
+    want = recombine(data, state["g"], state["s"] * px_per_unit, state["b"])
+    assert state["c"] == pytest.approx(want["c"], rel=1e-9)
+    assert state["r"] == pytest.approx(want["residual"], rel=1e-7)
+    assert state["rm"] == pytest.approx(want["residual_multiple"], rel=1e-7)
+    assert float(state["shown"]) == pytest.approx(want["residual_multiple"], abs=5e-5)
+    assert np.allclose(np.array(state["image"]).reshape(want["image"].shape), want["image"], rtol=1e-9, atol=0)
+    return state
+
+
+def test_viewer_in_headless_chromium(analysis, tmp_path):
+    data = read_viewer_data(analysis / "viewer.h5")[0]
+    px_per_unit = 0.5  # simulate's default pixel size, mm: the slider is in 1/mm
+    shots = Path(os.environ.get("SCATTERSCOPE_SCREENSHOTS", tmp_path))
+    shots.mkdir(parents=True, exist_ok=True)
+    with _browser() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=[
+            "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync"])
+        page = browser.new_page(viewport={"width": 1600, "height": 1000})
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto((analysis / "viewer.html").as_uri())
+        page.wait_for_function("window.viewer && window.viewer.ready", timeout=30_000)
+        first = _check_state(page, data, px_per_unit)
+        assert first["s"] * px_per_unit == pytest.approx(data["attrs"]["sigma_s"], rel=2e-3)
+
+        page.focus("#sigma_s")
+        for _ in range(40):
+            page.keyboard.press("ArrowLeft")  # the slider, moved as a user would
+        moved = _check_state(page, data, px_per_unit)
+        assert moved["s"] < first["s"] and moved["rm"] > 10 * first["rm"]
+
+        page.select_option("#bounce", "3")
+        page.select_option("#g", "0")
+        _check_state(page, data, px_per_unit)
+        page.screenshot(path=str(shots / "viewer.png"), full_page=True)
+
+        box = page.locator("#image").bounding_box()
+        ny, nx = data["single"].shape
+        x, y = 7, 11
+        page.mouse.click(box["x"] + (x + 0.5) * box["width"] / nx, box["y"] + (y + 0.5) * box["height"] / ny)
+        picked = page.evaluate("({x: viewer.state.angular.x, y: viewer.state.angular.y, v: viewer.state.angular.values,"
+                               " c: viewer.state.c, s: viewer.state.sigmaS})")
+        assert (picked["x"], picked["y"]) == (x, y)
+        want = angular(data, picked["c"], picked["s"] * px_per_unit, x, y)
+        assert np.allclose(picked["v"], want, rtol=1e-9, atol=0)
+        assert want.shape == (4, 32) and np.all(want.max(axis=1) > 0)
+        page.screenshot(path=str(shots / "viewer_clicked.png"), full_page=True)
+
+        page.goto((analysis / "report.html").as_uri())
+        page.screenshot(path=str(shots / "report.png"), full_page=True)
+        browser.close()
+    assert not errors, errors
+    assert math.isfinite(moved["r"])
