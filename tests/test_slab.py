@@ -58,6 +58,29 @@ def test_monte_carlo_first_order_matches_the_closed_form():
     assert b.unit_images[0][band].sum() / exact[band].sum() == pytest.approx(1.0, abs=max(1e-3, 4 * noise))
 
 
+def test_light_fields_agree_with_the_next_event_images():
+    # Two estimators of the same light: for isotropic scattering I_(k+1) = sigma_s / (4 pi) times the
+    # fluence of order k weighted by exp(-sigma_t (H - z)) and integrated over z. In a slab thin
+    # against 1/sigma_t (sigma_t H = 0.02), lit over its whole depth, that weight averages
+    # (1 - exp(-sigma_t H)) / (sigma_t H) to first order, so the collision estimate of the azimuthal
+    # fluence, summed over azimuth, gives the next-event image.
+    sigma_t, height = 0.01, 2.0
+    b = render_slab(sigma_t, GEO, Slab(height), g=0.0, bounces=4, photons=400_000, seed=5, lightfields=3)
+    assert b.unit_lightfields.shape == (3, 32, GEO.ny, GEO.nx)
+    escape = -math.expm1(-sigma_t * height) / (sigma_t * height)
+    for k in range(1, 4):
+        fluence = b.unit_lightfields[k - 1].sum(axis=0) * (2 * math.pi / 32)
+        assert b.unit_images[k].sum() == pytest.approx(escape * fluence.sum() / (4 * math.pi), rel=2e-3)
+
+
+def test_first_order_light_travels_forward():
+    b = render_slab(0.25, GEO, Slab(8.0, (3.0, 5.0)), g=0.6, bounces=6, photons=200_000, lightfields=4)
+    lobes = b.unit_lightfields.sum(axis=(2, 3))
+    assert b.angles[int(np.argmax(lobes[0]))] == pytest.approx(0.0)  # the beam travels along +x
+    peaked = lobes.max(axis=1) / lobes.mean(axis=1)
+    assert np.all(np.diff(peaked) < 0) and peaked[0] > 2  # each order more isotropic than the last
+
+
 def test_orders_scale_as_sigma_s_to_the_k():
     b = render_slab(0.25, GEO, Slab(8.0), g=0.3, bounces=3, photons=100_000)
     np.testing.assert_allclose(b.images(0.1), b.unit_images * np.array([0.1, 0.01, 0.001])[:, None, None])

@@ -116,7 +116,8 @@ def _models(model, att, geometry, patterns, estimator, slab):
 def _decomposition(model, estimate, geometry, slab, count):
     """The fitted medium under full illumination: plane ``Bounces`` with light fields, or ``SlabBounces``."""
     if model == "slab":
-        return render_slab(estimate.sigma_t, geometry, slab, g=estimate.g, bounces=count, photons=2_000_000, seed=1)
+        return render_slab(estimate.sigma_t, geometry, slab, g=estimate.g, bounces=count, photons=2_000_000, seed=1,
+                           lightfields=4)
     return render_bounces(Medium(estimate.sigma_t, estimate.albedo, estimate.g), geometry, bounces=count, lightfields=True)
 
 

@@ -108,7 +108,7 @@ def _figures(folder, record):
         viz.plot_bounce_profiles(d * px, profiles, out / f"bounce_profiles{tag}", length)
         stems.append(("Per-bounce profiles (Fig. 18)", f"bounce_profiles{tag}"))
         name = folder / ("lightfield.h5" if len(record["channels"]) == 1 else f"lightfield{tag}.h5")
-        if name.is_file():  # the plane model's; the slab's Monte Carlo keeps no light field
+        if name.is_file():
             with h5py.File(name) as f:
                 viz.plot_lightfields(f["images"][:], f["L"][:], f["theta"][:], out / f"lightfields{tag}")
             stems.append(("Per-bounce light fields (Figs. 19-20)", f"lightfields{tag}"))

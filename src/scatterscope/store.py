@@ -86,7 +86,8 @@ def write_lightfield(path, bounces, sigma_s, *, unit_scale=1.0, attrs=None):
     Datasets: ``L`` (bounce, theta, y, x), float32, radiance averaged over
     each pixel and direction bin, per unit beam irradiance; ``theta`` (rad),
     ``x`` and ``y`` (pixel-centre coordinates of the camera image, px),
-    ``bounce`` (1..K), ``images`` (bounce, y, x), and ``beam`` (fluence of ``L_0``).
+    ``bounce`` (1..K), ``images`` (bounce, y, x), and ``beam`` (fluence of ``L_0``;
+    the plane model's). A slab's ``L`` is its azimuthal fluence (``SlabBounces``).
     """
     import h5py
 
@@ -95,14 +96,18 @@ def write_lightfield(path, bounces, sigma_s, *, unit_scale=1.0, attrs=None):
     with h5py.File(path, "w") as f:
         d = f.create_dataset("L", data=bounces.lightfields(sigma_s), compression="gzip", shuffle=True)
         d.attrs["axes"] = ["bounce", "theta", "y", "x"]
-        d.attrs["units"] = "radiance per unit beam irradiance, averaged over pixel and direction bin (1/(px rad))"
+        d.attrs["units"] = ("radiance per unit beam irradiance, averaged over pixel and direction bin (1/(px rad))"
+                            if hasattr(bounces, "beam") else "fluence per unit beam irradiance, integrated over the "
+                            "depth and the polar angle, per radian of azimuth, averaged over each pixel (1/rad)")
         f.create_dataset("theta", data=bounces.angles).attrs["units"] = "rad, travel direction, 0 = +x, pi/2 = +y"
         f.create_dataset("x", data=np.arange(x0, x1) + 0.5).attrs["units"] = "px, pixel-centre column coordinate"
         f.create_dataset("y", data=np.arange(y0, y1) + 0.5).attrs["units"] = "px, pixel-centre row coordinate"
         f.create_dataset("bounce", data=np.arange(1, bounces.n_bounces + 1))
         f.create_dataset("images", data=bounces.images(sigma_s).astype(np.float32)).attrs["units"] = \
             "I_k integrated over each pixel, unit beam irradiance per px of width"
-        f.create_dataset("beam", data=bounces.beam.astype(np.float32)).attrs["units"] = "px^2, fluence of L_0 integrated over each pixel"
+        if hasattr(bounces, "beam"):  # the plane model's
+            f.create_dataset("beam", data=bounces.beam.astype(np.float32)).attrs["units"] = \
+                "px^2, fluence of L_0 integrated over each pixel"
         f.attrs["region"] = list(geo.region)
         f.attrs["sigma_t_per_px"] = bounces.sigma_t
         f.attrs["sigma_s_per_px"] = float(sigma_s)

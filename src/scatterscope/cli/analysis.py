@@ -80,10 +80,10 @@ def write_analysis(folder, result, record, captured):
         write_tiff(folder / f"bounce_{k + 1}.tiff", _stacked([i[k] for i in images]))
     for c, ch in enumerate(channels):
         if getattr(ch.bounces, "unit_lightfields", None) is None:
-            continue  # the slab's Monte Carlo keeps no light field
+            continue
         name = "lightfield.h5" if len(channels) == 1 else f"lightfield_{'RGB'[c]}.h5"
         write_lightfield(folder / name, ch.bounces, ch.estimate.sigma_s, unit_scale=result.px_per_unit,
-                         attrs={"unit": result.unit, "method": "solver", "scale_c": ch.estimate.c,
+                         attrs={"unit": result.unit, "method": "solver" if result.model == "plane" else "Monte Carlo", "scale_c": ch.estimate.c,
                                 "note": "multiply L and images by scale_c for the capture's units"})
     write_viewer_data(folder / "viewer.h5", [viewer_arrays(ch, ch.bounces.geometry) for ch in channels])
 
@@ -101,7 +101,7 @@ def run_analyze(args):
         print(json.dumps(record, indent=1))
     else:
         print(summary_text(record))
-        fields = ", lightfield.h5" if result.model == "plane" else ""
+        fields = ", lightfield.h5"
         print(f"\nwrote result.json, single.tiff, multiple.tiff, bounce_1..{result.channels[0].estimate.bounces}.tiff"
               f"{fields}, report.html and figures/ to {out}")
     return record

@@ -30,7 +30,7 @@ each pixel:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit, prange
@@ -86,6 +86,10 @@ class SlabBounces:
     """Slab bounce images at ``sigma_s = 1`` (``I_k / sigma_s^k``), region-local, with the Monte Carlo's noise.
 
     ``unit_images[0]`` is the closed form; ``unit_stderr[0]`` is zero.
+    ``unit_lightfields[k - 1]`` (when kept) is the fluence of order-``k``
+    light, integrated over the depth and the polar angle, per radian of
+    azimuth (``angles``, rad, travel direction, 0 = +x, pi/2 = +y): the
+    slab's counterpart of the plane model's ``L_k``.
     """
 
     sigma_t: float
@@ -95,10 +99,18 @@ class SlabBounces:
     unit_images: np.ndarray
     unit_stderr: np.ndarray
     photons: int
+    unit_lightfields: np.ndarray | None = None
+    angles: np.ndarray | None = None
 
     @property
     def n_bounces(self):
         return self.unit_images.shape[0]
+
+    def lightfields(self, sigma_s):
+        """The angular distribution of order-``k`` light for ``sigma_s`` (1/px), ``(K_l, n_angles, ny, nx)``."""
+        if self.unit_lightfields is None:
+            raise ValueError("light fields were not kept: render with lightfields > 0")
+        return self.unit_lightfields * (float(sigma_s) ** np.arange(1, len(self.unit_lightfields) + 1))[:, None, None, None]
 
     def images(self, sigma_s):
         return self.unit_images * (float(sigma_s) ** np.arange(1, self.n_bounces + 1))[:, None, None]
@@ -150,9 +162,12 @@ def _turn(dx, dy, dz, mu, phi):
 
 
 @njit(parallel=True, cache=True)
-def _trace(out, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, patterns):
-    """Trace photons once and tally every pattern: ``out[batch, pattern, order, y, x]``."""
+def _trace(out, fields, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, patterns):
+    """Trace photons once and tally every pattern, ``out[batch, pattern, order, y, x]``, and, for the first
+    pattern, the azimuth of the light arriving at each collision, ``fields[batch, order - 1, azimuth, y, x]``."""
     batches, n_patterns, bounces, ny, nx = out.shape
+    n_fields, n_phi = fields.shape[1], fields.shape[2]
+    phi0 = math.atan2(wy, wx)
     ex, ey, tx, ty, length = entry
     norm = (1.0 - g * g) / (4.0 * math.pi)
     for b in prange(batches):
@@ -184,12 +199,16 @@ def _trace(out, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, patter
                     e = w * p_up * math.exp(-sigma_t * (h - pz))
                     for q in range(n_patterns):
                         img[q, k, iy, ix] += e * lit[q]
+                    if 1 <= k <= n_fields:  # collision estimator of the fluence of order-k light
+                        turn = (math.atan2(dy, dx) - phi0) * n_phi / (2.0 * math.pi)
+                        j = int(math.floor(turn + 0.5)) % n_phi
+                        fields[b, k - 1, j, iy, ix] += w * lit[0] / sigma_t
                 mu = _hg_cos(g, _uniform(state))
                 dx, dy, dz = _turn(dx, dy, dz, mu, 2.0 * math.pi * _uniform(state))
 
 
 def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, photons=1_000_000, seed=0, batches=16,
-                exact_first=True):
+                exact_first=True, lightfields=0, n_angles=32):
     """Bounce images of the slab at ``sigma_s = 1``: ``I_1`` exact, ``I_2..I_K`` by Monte Carlo.
 
     Parameters
@@ -208,6 +227,10 @@ def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, phot
         Monte Carlo size, stream and independent batches (>= 2, for the noise).
     exact_first : bool
         ``I_1`` from the closed form (default) or from the Monte Carlo (a check of its normalisation).
+    lightfields : int
+        Keep the angular distribution of the first this many orders of light
+        (``SlabBounces.unit_lightfields``; for the first pattern), in
+        ``n_angles`` azimuth bins, one centred on the beam.
 
     Returns
     -------
@@ -224,9 +247,11 @@ def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, phot
     w0 = geometry.beam_width * (z1 - z0) / per_batch
     table = np.array([(0.0, 1.0, 0.0, 0.0) if p is None else (float(p.code), p.width, p.shift, p.blur) for p in patterns])
     out = np.zeros((batches, len(patterns), bounces, geometry.ny, geometry.nx))
+    n_fields = min(int(lightfields), bounces - 1)
+    fields = np.zeros((batches, n_fields, int(n_angles), geometry.ny, geometry.nx) if n_fields > 0 else (batches, 0, 1, 1, 1))
     seeds = np.random.SeedSequence(int(seed)).generate_state(batches, dtype=np.uint64)
     wx, wy = geometry.direction
-    _trace(out, seeds, per_batch, (ex, ey, tx, ty, geometry.entry_length), wx, wy, w0, (z0, z1),
+    _trace(out, fields, seeds, per_batch, (ex, ey, tx, ty, geometry.entry_length), wx, wy, w0, (z0, z1),
            float(slab.height), float(sigma_t), float(g), table)
     # albedo 1 makes order k the image at sigma_s = sigma_t: divide by sigma_t^k for sigma_s = 1
     scale = (float(sigma_t) ** -np.arange(1, bounces + 1))[:, None, None]
@@ -238,4 +263,9 @@ def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, phot
             images[0] = slab_single(Medium(sigma_t, 1.0, g), geometry, slab, pattern=p) / sigma_t
             stderr[0] = 0.0
         results.append(SlabBounces(float(sigma_t), float(g), geometry, slab, images, stderr, per_batch * batches))
+    if n_fields > 0:
+        width = 2.0 * math.pi / int(n_angles)
+        unit = fields.mean(axis=0) * (float(sigma_t) ** -np.arange(1, n_fields + 1))[:, None, None, None] / width
+        angles = np.mod(math.atan2(wy, wx) + width * np.arange(int(n_angles)), 2.0 * math.pi)
+        results[0] = replace(results[0], unit_lightfields=unit.astype(np.float32), angles=angles)
     return results if many else results[0]
