@@ -152,3 +152,23 @@ def test_mitsuba_separation_is_as_far_from_truth_as_the_leak_makes_it(mitsuba, t
     err = {n: np.linalg.norm(got[n] - truth[n]) / np.linalg.norm(truth[n]) for n in got}
     assert err["single"] == pytest.approx(single_err, abs=0.05)
     assert err["multiple"] == pytest.approx(multiple_err, abs=0.05)
+
+
+def test_fit_reports_the_noise_variance_of_its_estimates():
+    # Pixels P_k = IM / 2 + I1 r_k + noise of known sigma, with a black level mixed in: the variance the
+    # fit reports must match the scatter of its estimates over repeated captures (200 of them).
+    patterns = [Pattern(4.0, float(k)) for k in range(8)]
+    responses = np.stack([footprint_response(GEO, p) for p in patterns])
+    rng = np.random.default_rng(4)
+    sigma, black = 0.01, 0.03
+    runs = []
+    for _ in range(200):
+        clean = 0.2 + 0.5 * responses
+        noisy = (1 - black) * clean + black * clean.mean(axis=0) * 2 + rng.normal(0.0, sigma, responses.shape)
+        runs.append(separate((im[..., None] for im in noisy), patterns, GEO, projector_black=black, estimator="fit"))
+    inside = BEAM & (np.arange(80)[None, :] > 2) & (np.arange(80)[None, :] < 77)
+    for name in ("single", "multiple"):
+        scatter = np.stack([getattr(r, name)[..., 0] for r in runs]).var(axis=0, ddof=1)[inside].mean()
+        reported = np.mean([getattr(r, f"{name}_var")[..., 0][inside].mean() for r in runs])
+        assert reported == pytest.approx(scatter, rel=0.05), name
+    assert separate((im[..., None] for im in responses), patterns, GEO).single_var is None  # minmax: none

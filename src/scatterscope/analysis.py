@@ -11,16 +11,16 @@ converts to the capture's unit.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .fit import (AnalysisError, CaptureModel, SlabCaptureModel, attenuation, entry_pixels, estimate_blur,
-                  fit_corrected, fit_naive, landscape, separated_components)
+                  fit_corrected, fit_naive, fit_weights, landscape, separated_components)
 from .medium import Medium
 from .separate import separate
 from .transport import render_bounces
-from .transport.slab import Slab, render_slab
+from .transport.slab import Slab, render_slab, slab_orders
 
 __all__ = ["ChannelResult", "Result", "analyze"]
 
@@ -47,6 +47,11 @@ class ChannelResult:
         For the viewer: candidate ``g`` around the estimate and, for each,
         every bounce's share of the modelled separation
         (``fit.separated_components``), float32 ``(n_g, K, rows, cols)``.
+    compared : dict
+        ``{model: Estimate}``: the same corrected fit with another forward
+        model, for comparison (the plane beside the slab).
+    weights : (ndarray, ndarray)
+        The fit's weights of ``single`` and ``multiple`` (``fit.fit_weights``, with the separation's noise).
     """
 
     estimate: object
@@ -58,6 +63,8 @@ class ChannelResult:
     diagnostics: list
     landscape: tuple
     candidates: tuple = ()
+    compared: dict = field(default_factory=dict)
+    weights: tuple = ()
 
     def bounce_images(self):
         """Per-bounce images ``c sigma_s^k I_k^(g)`` in the capture's units, (K, rows, cols) (Eq. 11)."""
@@ -95,17 +102,10 @@ def _bounce_count(medium, geometry, tol=1e-4):
     return render_bounces(medium, geometry, bounces=200, tol=tol, supersample=1, n_angles=32).n_bounces + 2
 
 
-def _slab_bounce_count(sigma_t, geometry, slab, tol=1e-4, albedo=0.95, g=0.5):
-    """Orders until one holds at most ``tol`` of the light, for a generous guess of the medium (a quick Monte Carlo)."""
-    light = render_slab(sigma_t, geometry, slab, g=g, bounces=60, photons=40_000).images(albedo * sigma_t).sum(axis=(1, 2))
-    share = light / np.cumsum(light)
-    return int(np.argmax(share <= tol)) + 2 if (share <= tol).any() else 60
-
-
 def _models(model, att, geometry, patterns, estimator, slab):
     """The final and the search model; their ``bounces`` are decided by convergence."""
     if model == "slab":
-        count = _slab_bounce_count(att.sigma_t, geometry, slab)
+        count = slab_orders(Medium(att.sigma_t, 0.95, 0.5), geometry, slab)
         return (SlabCaptureModel(geometry, patterns, estimator, count, slab, photons=1_000_000),
                 SlabCaptureModel(geometry, patterns, estimator, count, slab, photons=200_000))
     count = _bounce_count(Medium(att.sigma_t, 0.95, 0.5), geometry)
@@ -121,8 +121,8 @@ def _decomposition(model, estimate, geometry, slab, count):
     return render_bounces(Medium(estimate.sigma_t, estimate.albedo, estimate.g), geometry, bounces=count, lightfields=True)
 
 
-def _channel(single, multiple, samples, geometry, patterns, estimator, blur, quantum, strict, progress, model, slab,
-             seconds):
+def _channel(single, multiple, variances, samples, geometry, patterns, estimator, blur, quantum, strict, progress,
+             model, slab, seconds, compare):
     """One channel's analysis; ``seconds`` gets the time of each stage."""
     diagnostics = []
     clock = [time.perf_counter()]
@@ -142,25 +142,36 @@ def _channel(single, multiple, samples, geometry, patterns, estimator, blur, qua
     full, search = _models(model, att, geometry, patterns, estimator, slab)
     stage("attenuation (Eq. 9)")
     progress(0.1, "naive fit (paper Eqs. 9-10)")
-    naive = fit_naive(single, multiple, att.sigma_t, full)
+    weights = (fit_weights(single, variances[0]), fit_weights(multiple, variances[1]))
+    # the slab's naive fit only starts the search: its fewer photons suffice
+    naive = fit_naive(single, multiple, att.sigma_t, search if model == "slab" else full, weights)
     stage("naive fit (Eq. 10)")
     progress(0.2, "fitting the modelled separation")
     estimate = fit_corrected(single, multiple, full, naive, blur=blur, fit_blur=fit_blur, search_blur=search_blur,
-                             search=search, progress=progress)
+                             search=search, progress=progress, weights=weights)
     if estimate.sigma_s >= 0.999 * estimate.sigma_t:
         diagnostics.append(f"sigma_s reached its bound sigma_t (albedo {estimate.albedo:.4f}): the fit wants a medium that absorbs nothing")
     if abs(estimate.g) >= 0.949:
         diagnostics.append(f"g reached its bound ({estimate.g:.3f})")
     stage("corrected fit")
     progress(0.85, "mapping the fit landscape")
-    grid = landscape(single, multiple, search, estimate)
+    grid = landscape(single, multiple, search, estimate, weights=weights)
     stage("landscape")
     progress(0.9, "rendering the decomposition")
     bounces = _decomposition(model, estimate, geometry, slab, full.bounces)
     stage("decomposition (Eq. 11)")
     candidates = _candidates(full, estimate, grid[0])
     stage("viewer candidates")
-    return ChannelResult(estimate, naive, att, single, multiple, bounces, diagnostics, grid, candidates)
+    compared = {}
+    if model == "slab" and compare:
+        progress(0.95, "the plane model's fit, for comparison")
+        plane = CaptureModel(geometry, patterns, estimator, _bounce_count(Medium(att.sigma_t, 0.95, 0.5), geometry),
+                             supersample=1, n_angles=32)
+        compared["plane"] = fit_corrected(single, multiple, plane, estimate, blur=estimate.blur, fit_blur=False,
+                                          weights=weights)
+        stage("plane model, for comparison")
+    return ChannelResult(estimate, naive, att, single, multiple, bounces, diagnostics, grid, candidates, compared,
+                         weights)
 
 
 def _candidates(model, estimate, g_grid, count=5):
@@ -179,7 +190,7 @@ def capture_slab(capture):
     return Slab(capture.height_mm / px, None if capture.sheet_mm is None else tuple(v / px for v in capture.sheet_mm))
 
 
-def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, progress=None):
+def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, progress=None, compare=True):
     """Analyse every channel of ``capture`` (paper Sec. 5, with the separation modelled).
 
     Parameters
@@ -197,6 +208,9 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
         Raise ``AnalysisError`` on a failed check (paper Sec. 7); with
         ``False`` the check is recorded in ``diagnostics`` and the fit goes on.
     progress : callable(fraction, message), optional
+    compare : bool
+        With the slab model, also fit the paper's plane model (at the
+        search resolution) and keep it in ``ChannelResult.compared``.
 
     Returns
     -------
@@ -231,8 +245,10 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
         def report(fraction, message, c=c):
             progress((c + fraction) / capture.channels, f"channel {c}: {message}")
 
-        channels.append(_channel(sep.single[..., c].astype(float), sep.multiple[..., c].astype(float),
+        variances = [None if v is None else v[..., c].astype(float) for v in (sep.single_var, sep.multiple_var)]
+        channels.append(_channel(sep.single[..., c].astype(float), sep.multiple[..., c].astype(float), variances,
                                  samples[..., c], capture.geometry, patterns, estimator, blur,
-                                 0.0 if capture.dtype.kind == "f" else 1.0, strict, report, model, slab, seconds))
+                                 0.0 if capture.dtype.kind == "f" else 1.0, strict, report, model, slab, seconds,
+                                 compare))
     progress(1.0, "done")
     return Result(channels, capture.unit, capture.to_px(1.0), estimator, seconds, model)

@@ -169,11 +169,23 @@ def _covariance(jac, res, n_params):
         return np.linalg.pinv(jac.T @ jac) * float(res @ res) / dof
 
 
-def fit_weights(image, relative_floor=0.02):
-    """Weights of a relative least-squares fit: ``1 / (|I| + floor)^2``, zero where masked."""
+MODEL_ERROR = 0.02  # the forward model's relative error budget (docs/model.md measures 0.4-2.4 % for the slab)
+
+
+def fit_weights(image, variance=None, relative_floor=0.02):
+    """Weights of a relative least-squares fit: ``1 / ((|I| + floor)^2 + var / MODEL_ERROR^2)``, zero where masked.
+
+    Without the noise ``variance`` of ``image`` (``Separation.single_var``)
+    every pixel counts by its relative misfit; with it, a pixel whose noise
+    exceeds the model's error budget counts as much as its noise allows.
+    """
     finite = np.isfinite(image)
     floor = relative_floor * float(np.nanmax(np.abs(image))) if finite.any() else 1.0
-    return np.where(finite, 1.0 / (np.abs(np.nan_to_num(image)) + floor) ** 2, 0.0)
+    scale = (np.abs(np.nan_to_num(image)) + floor) ** 2
+    if variance is not None:
+        finite &= np.isfinite(variance)
+        scale = scale + np.nan_to_num(variance) / MODEL_ERROR**2
+    return np.where(finite, 1.0 / scale, 0.0)
 
 
 PARAMS = ("sigma_t", "sigma_s", "g", "c", "blur")
@@ -318,10 +330,10 @@ def _residual(models, data, weights, c):
 class _Objective:
     """The weighted misfit of the modelled separation, ``c`` always at its best."""
 
-    def __init__(self, model, single, multiple, blur):
+    def __init__(self, model, single, multiple, blur, weights=None):
         self.model, self.blur = model, blur
         self.data = (single, multiple)
-        self.weights = (fit_weights(single), fit_weights(multiple))
+        self.weights = weights or (fit_weights(single), fit_weights(multiple))
 
     def at(self, sigma_t, g, sigma_s, blur):
         return _scaled_residual(self.model.separated(sigma_t, g, sigma_s, blur), self.data, self.weights)
@@ -345,7 +357,7 @@ class _Objective:
 
 
 def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, search_blur=False, search=None,
-                  progress=None):
+                  progress=None, weights=None):
     """Fit the modelled separation to the measured ``(I1, IM)``.
 
     A Nelder-Mead search over ``(log sigma_t, g)`` (``sigma_s`` and ``c``
@@ -369,12 +381,14 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     search_blur : bool
         Search the blur too (when ``estimate_blur`` could not tell it).
     search : CaptureModel, optional
+    weights : (ndarray, ndarray), optional
+        Of ``single`` and ``multiple``; ``fit_weights`` of each by default.
 
     Returns
     -------
     Estimate
     """
-    coarse = _Objective(search or model, single, multiple, blur)
+    coarse = _Objective(search or model, single, multiple, blur, weights)
     x0 = [math.log(start.sigma_t), float(np.clip(start.g, -0.9, 0.9))] + ([blur] if search_blur else [])
     simplex = [x0] + [list(np.add(x0, step)) for step in np.eye(len(x0)) * [0.1, 0.1 if x0[1] < 0.8 else -0.1, 0.3][:len(x0)]]
     f0 = coarse(x0)
@@ -387,7 +401,7 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     if progress:
         progress(0.8, "refining at full resolution")
     sigma_t, g = math.exp(result.x[0]), float(result.x[1])
-    fine = _Objective(model, single, multiple, blur)
+    fine = _Objective(model, single, multiple, blur, weights)
     sigma_s = min(fine.best_sigma_s(sigma_t, g)[0], sigma_t)
     theta = np.array([sigma_t, sigma_s, g, fine.at(sigma_t, g, sigma_s, blur)[0], blur])
     theta, jac, res = _gauss_newton(fine, theta, fit_blur)
@@ -417,13 +431,13 @@ def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
     return theta, (jac if fit_blur else jac[:, :4]), res
 
 
-def landscape(single, multiple, model, estimate, n_g=9, n_s=21):
+def landscape(single, multiple, model, estimate, n_g=9, n_s=21, weights=None):
     """The misfit of Eq. (10), corrected, over ``g`` and ``sigma_s`` around ``estimate`` (``sigma_t``, blur held).
 
     Returns ``(g, sigma_s, misfit)`` with ``misfit`` of shape ``(n_g, n_s)``, each value the weighted misfit
     at the best scale ``c``, relative to its minimum on the grid.
     """
-    objective = _Objective(model, single, multiple, estimate.blur)
+    objective = _Objective(model, single, multiple, estimate.blur, weights)
     g = np.clip(estimate.g + np.linspace(-0.15, 0.15, n_g), -0.95, 0.95)
     sigma_s = np.linspace(0.7, min(1.3, estimate.sigma_t / estimate.sigma_s), n_s) * estimate.sigma_s
     misfit = np.array([[float(np.sum(objective.at(estimate.sigma_t, gi, si, estimate.blur)[1] ** 2)) for si in sigma_s]
@@ -522,14 +536,14 @@ def estimate_blur(samples, patterns, geometry, pixels):
     return float(result.x) if result.fun <= values.min() else float(best)
 
 
-def fit_naive(single, multiple, sigma_t, model):
+def fit_naive(single, multiple, sigma_t, model, weights=None):
     """The paper's Eq. (10) on the separated images, at the Eq. (9) ``sigma_t``.
 
     ``IM`` is matched by ``a sum_{k>=2} sigma_s^(k-1) I_k^(g)`` with the
     full-illumination unit images, ``a`` fixed by ``I1 = a I_1^(g)``; ``g`` is
     found by bounded Brent search, ``sigma_s`` (``<= sigma_t``) inside it.
     """
-    w1, wm = fit_weights(single), fit_weights(multiple)
+    w1, wm = weights or (fit_weights(single), fit_weights(multiple))
     cache = {}
 
     def inner(g):

@@ -47,6 +47,7 @@ def result_record(result, capture):
                           "sigma_s": (ch.landscape[1] / result.px_per_unit).tolist(),
                           "relative_misfit": ch.landscape[2].tolist()},
             "naive": _estimate_record(ch.naive, result.px_per_unit, intervals=False),
+            "compared": {name: _estimate_record(e, result.px_per_unit) for name, e in ch.compared.items()},
             "diagnostics": list(ch.diagnostics),
         })
     return {"format": RESULT_FORMAT, "unit": result.unit, "capture": str(capture.folder), "model": result.model,
@@ -63,12 +64,15 @@ def summary_text(record, truth=None):
     lines = [f"scatterscope analyze: {record['capture']} ({record['estimator']} separation, {record['model']} model), "
              f"{sum(record['seconds'].values()):.1f} s"]
     for ch in record["channels"]:
+        compared = ch.get("compared", {})
         head = f" channel {ch['channel']}   {'corrected [95 % interval]':34s}  {'naive (paper)':>13s}"
+        head += "".join(f"  {name + ' model':>11s}" for name in compared)
         lines += ["", head + ("   truth" if truth else "")]
         for name in PARAMETERS:
             lo, hi = ch["intervals_95"][name]
             label = f"{name} ({unit})" if name in _COEFFICIENTS else name
             row = f"  {label:14s} {ch[name]:9.4f} [{lo:8.4f}, {hi:8.4f}]        {ch['naive'][name]:9.4f}"
+            row += "".join(f"  {other[name]:11.4f}" for other in compared.values())
             if truth:
                 row += f"   {truth[name]:7.4f}"
             lines.append(row)
@@ -139,12 +143,16 @@ def build_report(folder):
     parts = [f"<h1>scatterscope analysis</h1><p>{html.escape(record['capture'])} &mdash; {record['estimator']} "
              f"separation, {record['model']} model, coefficients in {record['unit']}.{viewer}</p>"]
     for c, ch in enumerate(record["channels"]):
+        compared = ch.get("compared", {})
+        others = "".join(f"<th>{html.escape(m)} model [95 % interval]</th>" for m in compared)
         rows = "".join(
             f"<tr><td>{name}</td><td>{ch[name]:.4f}</td><td>[{ch['intervals_95'][name][0]:.4f}, "
-            f"{ch['intervals_95'][name][1]:.4f}]</td><td>{ch['naive'][name]:.4f}</td></tr>" for name in PARAMETERS)
+            f"{ch['intervals_95'][name][1]:.4f}]</td><td>{ch['naive'][name]:.4f}</td>"
+            + "".join(f"<td>{o[name]:.4f} [{o['intervals_95'][name][0]:.4f}, {o['intervals_95'][name][1]:.4f}]</td>"
+                      for o in compared.values()) + "</tr>" for name in PARAMETERS)
         checks = "".join(f"<li>{html.escape(d)}</li>" for d in ch["diagnostics"]) or "<li>all checks passed</li>"
-        parts.append(f"<h2>Channel {c}</h2><table><tr><th>parameter</th><th>corrected</th><th>95 % interval</th>"
-                     f"<th>naive (paper)</th></tr>{rows}</table><p>projector blur {ch['projector_blur_px']:.2f} px; "
+        parts.append(f"<h2>Channel {c}</h2><table><tr><th>parameter</th><th>{record['model']} model</th><th>95 % interval</th>"
+                     f"<th>naive (paper)</th>{others}</tr>{rows}</table><p>projector blur {ch['projector_blur_px']:.2f} px; "
                      f"{ch['bounces']} bounces summed; residuals: fit {ch['residuals']['fit']:.3g}, Eq. 9 "
                      f"{ch['residuals']['attenuation']:.3g}.</p><h3>Diagnostics</h3><ul>{checks}</ul>")
         for title, stem in made[c]:

@@ -49,12 +49,18 @@ class Separation:
     mask : ndarray of bool
         Pixels that saturated in at least one image.
     estimator : str
+    single_var, multiple_var : ndarray or None
+        The noise variance of ``I1`` and ``IM`` (``"fit"`` only): from the
+        scatter of each pixel's samples about its fitted response
+        (``N - 2`` degrees of freedom), averaged over 3 x 3 pixels.
     """
 
     single: np.ndarray
     multiple: np.ndarray
     mask: np.ndarray
     estimator: str
+    single_var: np.ndarray | None = None
+    multiple_var: np.ndarray | None = None
 
 
 @lru_cache(maxsize=256)
@@ -109,27 +115,37 @@ def _minmax(images, black):
 
 
 def _fit(images, responses, black):
-    s0 = s1 = r1 = r2 = None
+    s0 = s1 = s2 = r1 = r2 = None
     count = 0
     for image, r in zip(images, responses):
         image = np.asarray(image, np.float64)
         r = r[..., None]  # one response for every channel
         if s0 is None:
-            s0, s1, r1, r2 = image.copy(), r * image, r.copy(), r * r
+            s0, s1, s2, r1, r2 = image.copy(), r * image, image * image, r.copy(), r * r
         else:
             s0 += image
             s1 += r * image
+            s2 += image * image
             r1 += r
             r2 += r * r
         count += 1
     offset, gain = _unmix(s0, count, black)
     p0, p1 = (s0 - count * offset) * gain, (s1 - r1 * offset) * gain
+    p2 = (s2 - 2.0 * offset * s0 + count * offset * offset) * gain * gain
     det = count * r2 - r1 * r1
     flat = det <= 1e-9 * count * count  # the pattern never varies here: no direct light to fit
     safe = np.where(flat, 1.0, det)
     direct = np.where(flat, 0.0, (count * p1 - r1 * p0) / safe)
     half_global = np.where(flat, p0 / count, (r2 * p0 - r1 * p1) / safe)
-    return direct, 2.0 * half_global
+    variance = None
+    if count > 2:  # the samples' scatter about the fit: residual sum of squares over N - 2
+        spread = np.maximum(p2 - half_global * p0 - direct * p1, 0.0) / (count - 2)
+        # the unmixing subtracts c * mean(S) from every sample, c = 2b / (1 + b): it moves the
+        # intercept only, by a noise correlated with it, which lowers its variance by c (2 - c) / N
+        c = 2.0 * black / (1.0 + black)
+        intercept = np.where(flat, 1.0 / count, r2 / safe) - c * (2.0 - c) / count
+        variance = (spread * count / safe, 4.0 * spread * intercept)
+    return direct, 2.0 * half_global, variance
 
 
 def _harmonic(images, n, black, attenuation):
@@ -181,19 +197,31 @@ def separate(images, patterns, geometry, *, projector_black=0.0, estimator="minm
     kinds = {p.kind for p in patterns}
     if len(kinds) != 1:
         raise ValueError(f"all patterns must be of one kind, got {sorted(kinds)}")
+    variance = None
     if kinds == {"sine"}:
         direct, global_ = _harmonic(images, len(patterns), projector_black,
                                     _cosine_attenuation(geometry, patterns[0]))
         estimator = "harmonic"
     elif estimator == "fit":
-        direct, global_ = _fit(images, (footprint_response(geometry, p) for p in patterns), projector_black)
+        direct, global_, variance = _fit(images, (footprint_response(geometry, p) for p in patterns), projector_black)
     else:
         direct, global_ = _minmax(images, projector_black)
     mask = ~np.isfinite(direct) | ~np.isfinite(global_)
     if saturated is not None:
         mask |= saturated
     single = np.where(mask, np.nan, direct).astype(np.float32)
-    return Separation(single, np.where(mask, np.nan, global_).astype(np.float32), mask, estimator)
+    variances = (None, None) if variance is None else (_smoothed(v, mask) for v in variance)
+    return Separation(single, np.where(mask, np.nan, global_).astype(np.float32), mask, estimator, *variances)
+
+
+def _smoothed(variance, mask):
+    """Mean over 3 x 3 pixels of each channel, masked pixels left out; NaN where masked."""
+    from scipy.ndimage import uniform_filter
+
+    good = np.where(mask, 0.0, np.nan_to_num(variance, posinf=0.0))
+    share = uniform_filter((~mask).astype(float), size=(3, 3, 1), mode="nearest")
+    mean = uniform_filter(good, size=(3, 3, 1), mode="nearest") / np.maximum(share, 1e-12)
+    return np.where(mask, np.nan, mean).astype(np.float32)
 
 
 def _cosine_attenuation(geometry, pattern):

@@ -1,9 +1,12 @@
 """The virtual lab: captures simulated with the forward model and a realistic rig.
 
 The forward model is linear in the projected pattern, so each pattern image
-is a render of the plane model lit by that pattern; the projector's black
-level mixes in the full-illumination render. The rig then adds what a real
-projector and camera do, each effect switchable (``Rig``).
+is a render of the model lit by that pattern; the projector's black level
+mixes in the full-illumination render. The model is the paper's plane
+(model.md) or, given a ``Slab``, the finite-height tank (``transport.slab``,
+one Monte Carlo run for every pattern, on a random stream of its own, never
+the analysis's). The rig then adds what a real projector and camera do,
+each effect switchable (``Rig``).
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import numpy as np
 
 from .geometry import Geometry, Pattern
 from .transport import render_bounces
+from .transport.slab import render_slab, slab_orders
 
 __all__ = ["Rig", "Simulation", "simulate", "simulate_sweep", "default_geometry"]
 
@@ -169,8 +173,8 @@ def default_geometry(size, direction_deg=0.0):
 
 
 def simulate(medium, geometry, *, width, shifts, kind="stripes", rig=Rig(), tol=1e-5, max_bounces=200,
-             n_angles=64, supersample=2):
-    """Simulate a capture of ``medium`` with the plane model (model.md) and ``rig``.
+             n_angles=64, supersample=2, slab=None, photons=4_000_000):
+    """Simulate a capture of ``medium`` with the plane model (model.md), or the tank ``slab``, and ``rig``.
 
     Parameters
     ----------
@@ -187,19 +191,24 @@ def simulate(medium, geometry, *, width, shifts, kind="stripes", rig=Rig(), tol=
         Bounces are rendered until one holds at most ``tol`` of the light.
     max_bounces, n_angles, supersample
         Passed to ``render_bounces``.
+    slab : Slab, optional
+        Render the finite-height tank (px) with ``photons`` instead of the plane.
 
     Returns
     -------
     Simulation
     """
     return simulate_sweep([medium], geometry, width=width, shifts=shifts, kind=kind, rig=rig, tol=tol,
-                          max_bounces=max_bounces, n_angles=n_angles, supersample=supersample)[0]
+                          max_bounces=max_bounces, n_angles=n_angles, supersample=supersample, slab=slab,
+                          photons=photons)[0]
 
 
-def simulate_sweep(media, geometry, *, width, shifts, kind="stripes", rig=Rig(), **solver):
+def simulate_sweep(media, geometry, *, width, shifts, kind="stripes", rig=Rig(), slab=None, photons=4_000_000,
+                   **solver):
     """Simulate a capture swept across an object: one stripe set per cross-section (paper Sec. 4.2).
 
-    Cross-section ``i`` is a plane-model slab of ``media[i]``; all are
+    Cross-section ``i`` is a plane-model slab of ``media[i]``, or the tank
+    ``slab`` (``transport.slab.Slab``, px) rendered with ``photons``; all are
     exposed alike (one scale, set by the brightest), with one noise stream.
     ``solver`` takes ``simulate``'s ``tol``, ``max_bounces``, ``n_angles``, ``supersample``.
 
@@ -208,7 +217,11 @@ def simulate_sweep(media, geometry, *, width, shifts, kind="stripes", rig=Rig(),
     list of Simulation
     """
     patterns = [Pattern(width, k * 2.0 * width / shifts, kind, rig.blur_px) for k in range(shifts)]
-    lights = [_light(m, geometry, patterns, rig.projector_black, **solver) for m in media]
+    if slab is not None:
+        lights = [_slab_light(m, geometry, patterns, rig.projector_black, slab, photons, rig.seed,
+                              solver.get("tol", 1e-5)) for m in media]
+    else:
+        lights = [_light(m, geometry, patterns, rig.projector_black, **solver) for m in media]
     brightest = max(full.sum(axis=0).max() for _, full in lights)
     scale = rig.peak * (rig.range - rig.camera_black) / max(brightest, 1e-300)
     rng = np.random.default_rng(rig.seed)
@@ -228,3 +241,16 @@ def _light(medium, geometry, patterns, black, *, tol=1e-5, max_bounces=200, n_an
     lit = np.stack([render_bounces(medium, geometry, bounces=full.shape[0], pattern=p, n_angles=n_angles,
                                    supersample=supersample).total(medium.sigma_s) for p in patterns])
     return (1.0 - black) * lit + black * full.sum(axis=0), full
+
+
+def _slab_light(medium, geometry, patterns, black, slab, photons, seed, tol):
+    """``_light`` for the tank: one Monte Carlo run tallies every pattern and the full illumination."""
+    orders = slab_orders(medium, geometry, slab, tol=tol, most=200)
+    runs = render_slab(medium.sigma_t, geometry, slab, g=medium.g, bounces=orders, pattern=list(patterns) + [None],
+                       photons=photons, seed=_SIMULATION_STREAM + int(seed))
+    full = runs[-1].images(medium.sigma_s)
+    lit = np.stack([r.total(medium.sigma_s) for r in runs[:-1]])
+    return (1.0 - black) * lit + black * full.sum(axis=0), full
+
+
+_SIMULATION_STREAM = 1_000_003  # far from the seeds the analysis's models use (0 and 1)

@@ -105,14 +105,15 @@ def write_lightfield(path, bounces, sigma_s, *, unit_scale=1.0, attrs=None):
         f.create_dataset("bounce", data=np.arange(1, bounces.n_bounces + 1))
         f.create_dataset("images", data=bounces.images(sigma_s).astype(np.float32)).attrs["units"] = \
             "I_k integrated over each pixel, unit beam irradiance per px of width"
-        if hasattr(bounces, "beam"):  # the plane model's
-            f.create_dataset("beam", data=bounces.beam.astype(np.float32)).attrs["units"] = \
-                "px^2, fluence of L_0 integrated over each pixel"
         f.attrs["region"] = list(geo.region)
         f.attrs["sigma_t_per_px"] = bounces.sigma_t
         f.attrs["sigma_s_per_px"] = float(sigma_s)
-        f.attrs["g"] = bounces.phase.g
-        f.attrs["phase"] = bounces.phase.variant
+        if hasattr(bounces, "beam"):  # the plane model's
+            f.create_dataset("beam", data=bounces.beam.astype(np.float32)).attrs["units"] = \
+                "px^2, fluence of L_0 integrated over each pixel"
+            f.attrs["g"], f.attrs["phase"] = bounces.phase.g, bounces.phase.variant
+        else:
+            f.attrs["g"], f.attrs["phase"] = bounces.g, "henyey-greenstein 3-D"
         f.attrs["coefficient_scale_px_per_unit"] = unit_scale
         for key, value in (attrs or {}).items():
             f.attrs[key] = value

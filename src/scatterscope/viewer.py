@@ -11,7 +11,7 @@ its slider it forms
   the separation (``fit.separated_components``), so the stripes' leak is
   modelled as in the fit;
 - the scale ``c`` that best fits both to the measured ``I1`` and ``IM``
-  with the fit's weights (as the analysis does);
+  with the analysis's weights (as the fit does);
 - the residual ``sqrt(sum w (c M - IM)^2 / sum w IM^2)`` against ``IM``, and
   the joint one over ``I1`` and ``IM``;
 - the image of the chosen bounce ``c sigma_s^k (S_k + M_k)`` (bounce ``k``
@@ -39,8 +39,6 @@ import zlib
 from importlib import resources
 
 import numpy as np
-
-from .fit import fit_weights
 
 __all__ = ["MAX_SIDE", "viewer_arrays", "write_viewer_data", "read_viewer_data", "recombine", "angular",
            "build_viewer"]
@@ -78,7 +76,7 @@ def viewer_arrays(channel, geometry):
         multiple = _binned(channel.multiple[crop], factor, np.nanmean)
     out = {"g": np.asarray(g, float), "single_parts": _binned(single_parts[crop], factor),
            "multiple_parts": _binned(multiple_parts[crop], factor), "single": single, "multiple": multiple,
-           "w_single": fit_weights(single), "w_multiple": fit_weights(multiple),
+           "w_single": _binned(channel.weights[0][crop], factor), "w_multiple": _binned(channel.weights[1][crop], factor),
            "attrs": {"sigma_t": e.sigma_t, "sigma_s": e.sigma_s, "g": e.g, "c": e.c, "bin": factor,
                      "region": list(geometry.region)}}
     fields = getattr(channel.bounces, "unit_lightfields", None)

@@ -44,15 +44,24 @@ def medium_args(p, required=True):
     p.add_argument("--g", type=number, required=required, help="Henyey-Greenstein mean cosine, in (-1, 1)")
 
 
-def triple(text):
-    """``SIGMA_T,ALBEDO,G`` as three numbers."""
+def _numbers(text, count, example):
     try:
         values = tuple(float(v) for v in text.split(","))
     except ValueError:
         values = ()
-    if len(values) != 3:
-        raise argparse.ArgumentTypeError(f"expected SIGMA_T,ALBEDO,G such as 0.5,0.8,0.3, got {text!r}")
+    if len(values) != count:
+        raise argparse.ArgumentTypeError(f"expected {example}, got {text!r}")
     return values
+
+
+def triple(text):
+    """``SIGMA_T,ALBEDO,G`` as three numbers."""
+    return _numbers(text, 3, "SIGMA_T,ALBEDO,G such as 0.5,0.8,0.3")
+
+
+def pair(text):
+    """``A,B`` as two numbers."""
+    return _numbers(text, 2, "two numbers A,B such as 1.5,2.5")
 
 
 def medium_in_px(info, sigma_t, albedo, g):

@@ -26,6 +26,8 @@ def add_parsers(sub):
     a.add_argument("--estimator", choices=("fit", "minmax"), default="fit",
                    help="separation estimator (default fit: no noise bias; minmax is the paper's)")
     a.add_argument("--blur", type=float, help="the projector's blur across the stripes, px, if known (default: fitted)")
+    a.add_argument("--no-compare", dest="compare", action="store_false",
+                   help="with the slab model, skip the plane model's fit beside it (saves its time)")
     a.add_argument("--out", type=Path, help="output folder (default: analysis-<capture name>)")
     a.add_argument("--json", action="store_true", help="print result.json to stdout instead of the summary")
     a.add_argument("--force", action="store_true",
@@ -93,7 +95,7 @@ def run_analyze(args):
     out = args.out or Path(f"analysis-{Path(args.capture).resolve().name}")
     with output_folder(out, force=args.force) as tmp:
         result = analyze(cap, model=args.model, estimator=args.estimator, blur=args.blur, strict=not args.force,
-                         progress=Progress())
+                         progress=Progress(), compare=args.compare)
         record = result_record(result, cap)
         write_analysis(tmp, result, record, cap.read(cap.images[0])[0])
         build_report(tmp)

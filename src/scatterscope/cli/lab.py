@@ -15,12 +15,20 @@ from ..separate import ESTIMATORS
 from ..simulate import Rig, default_geometry, simulate_sweep
 from ..viz import plot_width_study
 from ..store import output_folder, write_tiff
-from ._args import UsageError, medium_args, medium_in_px, number, positive_int, size, triple
+from ._args import UsageError, medium_args, medium_in_px, number, pair, positive_int, size, triple
 
 
 def add_parsers(sub):
-    sm = sub.add_parser("simulate", help="simulate a capture folder (and its truth/) with the plane model and a realistic rig")
+    sm = sub.add_parser("simulate", help="simulate a capture folder (and its truth/) with the plane or slab model and a realistic rig")
     medium_args(sm, required=False)
+    tank = sm.add_argument_group("the forward model")
+    tank.add_argument("--model", choices=("plane", "slab"), default="plane",
+                      help="the paper's plane (default) or the finite-height tank, by Monte Carlo")
+    tank.add_argument("--height", type=number, help="slab: depth of the liquid, mm (medium.height_mm; default from --like)")
+    tank.add_argument("--sheet", type=pair, metavar="Z0,Z1",
+                      help="slab: heights between which the light enters, mm (light.sheet_mm; default the whole depth)")
+    tank.add_argument("--photons", type=positive_int, default=4_000_000,
+                      help="slab: Monte Carlo photons for all the images (default 4e6)")
     sw = sm.add_argument_group("a swept 3-D object instead of one medium (paper Sec. 4.2)")
     sw.add_argument("--slice", type=triple, action="append", metavar="SIGMA_T,ALBEDO,G",
                     help="one cross-section of the object; repeat for each (replaces --sigma-t/--albedo/--g)")
@@ -101,13 +109,33 @@ def lab_plan(args, rig, slices=1):
     return Capture(
         args.out, geometry, like.pixel_size_mm if like else (args.pixel_size or None),
         camera_black=rig.camera_black, saturation=None if rig.bits == 32 else rig.range,
-        projector_black=rig.projector_black, height_mm=like.height_mm if like else None,
-        sheet_mm=like.sheet_mm if like else None, kind=kind,
+        projector_black=rig.projector_black, height_mm=_given(args, "height", like, "height_mm"),
+        sheet_mm=_given(args, "sheet", like, "sheet_mm"), kind=kind,
         width_px=args.width or (like.width_px if like else 4.0),
         images=sets[0][0], full=sets[0][1], source="patterns" if sweep is None else "sweep", sweep=sweep)
 
 
-def write_simulation(folder, plan, sims, media, rig, seconds):
+def _given(args, name, like, key):
+    """A tank dimension from the command line, else from ``--like``, else ``None``."""
+    value = getattr(args, name, None)
+    return value if value is not None else (getattr(like, key) if like else None)
+
+
+def _tank(args, plan):
+    """The ``Slab`` of ``--model slab`` in px (``None`` for the plane), refused where the capture cannot say it."""
+    if getattr(args, "model", "plane") == "plane":
+        return None
+    if plan.height_mm is None or plan.pixel_size_mm is None:
+        raise UsageError("simulate: --model slab needs --height (mm) and a pixel size (--pixel-size > 0), or --like a capture with them")
+    from ..analysis import capture_slab
+
+    try:
+        return capture_slab(plan)
+    except ValueError as exc:
+        raise UsageError(f"simulate: {exc} (--height {plan.height_mm:g} mm, --sheet {plan.sheet_mm})") from None
+
+
+def write_simulation(folder, plan, sims, media, rig, seconds, slab=None, photons=None):
     """The capture folder and its ``truth/``: parameters and true images in DN above black.
 
     A swept capture's truth images are multi-page TIFFs, one page per cross-section.
@@ -127,7 +155,8 @@ def write_simulation(folder, plan, sims, media, rig, seconds):
         pages = [s.bounces.sum(axis=0) if name == "all" else getattr(s, name) for s in sims]
         write_tiff(truth / f"{name}.tiff", pages[0] if len(pages) == 1 else np.stack(pages))
     record = {
-        "format": "scatterscope-truth/1", "model": "plane", "phase": "paper", "unit": plan.unit,
+        "format": "scatterscope-truth/1", "model": "plane" if slab is None else "slab",
+        "phase": "paper" if slab is None else "henyey-greenstein 3-D", "unit": plan.unit,
         **_medium_record(media[0], plan.to_px(1.0)),
         "scale_dn_per_unit_light": sim.scale, "bounces_rendered": int(sim.bounces.shape[0]),
         "energy_per_bounce": [float(e) for e in sim.bounces.sum(axis=(1, 2)) / sim.bounces.sum()],
@@ -138,6 +167,9 @@ def write_simulation(folder, plan, sims, media, rig, seconds):
                         "single.tiff": "= bounce_1", "multiple.tiff": "all orders >= 2", "all.tiff": "all orders"},
         "seconds": round(seconds, 3),
     }
+    if slab is not None:
+        record["slab"] = {"height_mm": plan.height_mm, "sheet_mm": plan.sheet_mm, "photons": photons,
+                          "note": "truth images carry the Monte Carlo's noise"}
     if plan.sweep is not None:
         record["sweep"] = [{"position_mm": pos, **_medium_record(m, plan.to_px(1.0))} for (pos, _, _), m in zip(plan.sweep, media)]
         record["truth_files"] = {"single.tiff, multiple.tiff, all.tiff": "one page per cross-section, in sweep order"}
@@ -194,13 +226,15 @@ def simulate_capture(args):
     values = _media(args)
     plan = lab_plan(args, rig, slices=len(values))
     media = [medium_in_px(plan, *v) for v in values]
+    slab = _tank(args, plan)
     try:
         start = time.perf_counter()
-        sims = simulate_sweep(media, plan.geometry, width=plan.width_px, shifts=len(plan.images), kind=plan.kind, rig=rig)
+        sims = simulate_sweep(media, plan.geometry, width=plan.width_px, shifts=len(plan.images), kind=plan.kind, rig=rig,
+                              slab=slab, photons=args.photons)
     except ValueError as exc:
         raise UsageError(f"simulate: {exc}") from None
     with output_folder(args.out, force=args.force) as tmp:
-        write_simulation(tmp, plan, sims, media, rig, seconds=time.perf_counter() - start)
+        write_simulation(tmp, plan, sims, media, rig, seconds=time.perf_counter() - start, slab=slab, photons=args.photons)
     where = f" at {len(sims)} cross-sections" if len(sims) > 1 else ""
     print(f"simulated {len(sims[0].frames)} {plan.kind} images{where} ({sims[0].bounces.shape[0]} bounces, "
           f"scale {sims[0].scale:.4g} DN per unit light) into {args.out}; truth in {args.out / 'truth'}")

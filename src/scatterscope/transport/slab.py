@@ -40,7 +40,7 @@ from ..phase import henyey_greenstein
 from .beam import beam_fluence
 from .montecarlo import _irradiance, _uniform
 
-__all__ = ["Slab", "SlabBounces", "slab_single", "render_slab"]
+__all__ = ["Slab", "SlabBounces", "slab_single", "render_slab", "slab_orders"]
 
 
 @dataclass(frozen=True)
@@ -269,3 +269,11 @@ def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, phot
         angles = np.mod(math.atan2(wy, wx) + width * np.arange(int(n_angles)), 2.0 * math.pi)
         results[0] = replace(results[0], unit_lightfields=unit.astype(np.float32), angles=angles)
     return results if many else results[0]
+
+
+def slab_orders(medium, geometry, slab, tol=1e-4, most=60):
+    """Orders until one holds at most ``tol`` of the light of ``medium`` (1/px), plus two; a quick Monte Carlo."""
+    light = render_slab(medium.sigma_t, geometry, slab, g=medium.g, bounces=most, photons=40_000)
+    light = light.images(medium.sigma_s).sum(axis=(1, 2))
+    share = light / np.cumsum(light)
+    return int(np.argmax(share <= tol)) + 2 if (share <= tol).any() else most
