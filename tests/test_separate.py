@@ -172,3 +172,14 @@ def test_fit_reports_the_noise_variance_of_its_estimates():
         reported = np.mean([getattr(r, f"{name}_var")[..., 0][inside].mean() for r in runs])
         assert reported == pytest.approx(scatter, rel=0.05), name
     assert separate((im[..., None] for im in responses), patterns, GEO).single_var is None  # minmax: none
+
+
+def test_noise_variance_holds_no_structure():
+    # Noise-free images the per-pixel model misfits (the stripes leak): no noise is reported.
+    sim = simulate(Medium(0.25, 0.8, 0.3), GEO, width=4, shifts=8, rig=Rig(shot_noise=False, read_noise=0.0, bits=32))
+    sep = separate(sim.images(), sim.patterns, GEO, projector_black=sim.rig.projector_black, estimator="fit")
+    assert np.nanmax(sep.single_var) <= 1e-10 * np.nanmax(sep.single) ** 2
+    from scatterscope.separate import complementary_pairs
+    assert complementary_pairs(sim.patterns) == 4
+    assert complementary_pairs([Pattern(4.0, float(k)) for k in (0, 1, 2, 3, 4, 6)]) is None
+    assert complementary_pairs([Pattern(2.0, 4.0 * k / 3) for k in range(3)]) is None

@@ -33,7 +33,7 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["Separation", "separate", "footprint_response", "ESTIMATORS"]
+__all__ = ["Separation", "separate", "footprint_response", "complementary_pairs", "ESTIMATORS"]
 
 ESTIMATORS = ("minmax", "fit")
 
@@ -50,9 +50,11 @@ class Separation:
         Pixels that saturated in at least one image.
     estimator : str
     single_var, multiple_var : ndarray or None
-        The noise variance of ``I1`` and ``IM`` (``"fit"`` only): from the
-        scatter of each pixel's samples about its fitted response
-        (``N - 2`` degrees of freedom), averaged over 3 x 3 pixels.
+        The noise variance of ``I1`` and ``IM`` (``"fit"`` only, with
+        complementary patterns, ``complementary_pairs``): from the scatter of
+        the sums of complementary images (``N/2 - 1`` degrees of freedom),
+        averaged over 3 x 3 pixels. It holds no structure the per-pixel model
+        misses, only noise.
     """
 
     single: np.ndarray
@@ -114,38 +116,84 @@ def _minmax(images, black):
     return (hi - lo) * gain, 2.0 * (lo - offset) * gain
 
 
-def _fit(images, responses, black):
-    s0 = s1 = s2 = r1 = r2 = None
+def _fit(images, responses, black, pairs):
+    s0 = s1 = r1 = r2 = None
+    noise = _PairScatter(pairs)
     count = 0
     for image, r in zip(images, responses):
         image = np.asarray(image, np.float64)
+        noise.add(count, image)
         r = r[..., None]  # one response for every channel
         if s0 is None:
-            s0, s1, s2, r1, r2 = image.copy(), r * image, image * image, r.copy(), r * r
+            s0, s1, r1, r2 = image.copy(), r * image, r.copy(), r * r
         else:
             s0 += image
             s1 += r * image
-            s2 += image * image
             r1 += r
             r2 += r * r
         count += 1
     offset, gain = _unmix(s0, count, black)
     p0, p1 = (s0 - count * offset) * gain, (s1 - r1 * offset) * gain
-    p2 = (s2 - 2.0 * offset * s0 + count * offset * offset) * gain * gain
     det = count * r2 - r1 * r1
     flat = det <= 1e-9 * count * count  # the pattern never varies here: no direct light to fit
     safe = np.where(flat, 1.0, det)
     direct = np.where(flat, 0.0, (count * p1 - r1 * p0) / safe)
     half_global = np.where(flat, p0 / count, (r2 * p0 - r1 * p1) / safe)
     variance = None
-    if count > 2:  # the samples' scatter about the fit: residual sum of squares over N - 2
-        spread = np.maximum(p2 - half_global * p0 - direct * p1, 0.0) / (count - 2)
+    spread = noise.variance()
+    if spread is not None:
+        spread = spread * gain * gain  # of one sample P_k
         # the unmixing subtracts c * mean(S) from every sample, c = 2b / (1 + b): it moves the
         # intercept only, by a noise correlated with it, which lowers its variance by c (2 - c) / N
         c = 2.0 * black / (1.0 + black)
         intercept = np.where(flat, 1.0 / count, r2 / safe) - c * (2.0 - c) / count
         variance = (spread * count / safe, 4.0 * spread * intercept)
     return direct, 2.0 * half_global, variance
+
+
+class _PairScatter:
+    """The noise variance of one image from complementary pairs: pattern ``k + N/2`` lights what ``k`` does not.
+
+    ``S_k + S_(k+N/2)`` is then the same light for every ``k`` (the full
+    image, by linearity, whatever the medium does), so its scatter over the
+    ``N/2`` pairs is twice the noise variance of one image, free of any
+    structure the per-pixel model misses. ``pairs`` is ``N/2``, or ``None``
+    when the patterns are not complementary (no estimate).
+    """
+
+    def __init__(self, pairs):
+        self.half, self.first, self.sums = pairs, [], None
+
+    def add(self, k, image):
+        if not self.half or self.half < 2:
+            return
+        if k < self.half:
+            self.first.append(image.astype(np.float32))
+            return
+        pair = self.first[k - self.half] + image
+        if self.sums is None:
+            self.sums = [np.zeros_like(pair), np.zeros_like(pair)]
+        self.sums[0] += pair
+        self.sums[1] += pair * pair
+
+    def variance(self):
+        if self.sums is None:
+            return None
+        n = self.half
+        return np.maximum(self.sums[1] - self.sums[0] ** 2 / n, 0.0) / (n - 1) / 2.0
+
+
+def complementary_pairs(patterns):
+    """``N/2`` when pattern ``k + N/2`` is pattern ``k`` shifted by half a period (the complement), else ``None``."""
+    n = len(patterns)
+    if n % 2 or n < 4 or len({(p.kind, p.width, p.blur) for p in patterns}) != 1:
+        return None
+    period = 2.0 * patterns[0].width
+    for a, b in zip(patterns[: n // 2], patterns[n // 2:]):
+        gap = (b.shift - a.shift - patterns[0].width) % period
+        if min(gap, period - gap) > 1e-9 * period:
+            return None
+    return n // 2
 
 
 def _harmonic(images, n, black, attenuation):
@@ -203,7 +251,8 @@ def separate(images, patterns, geometry, *, projector_black=0.0, estimator="minm
                                     _cosine_attenuation(geometry, patterns[0]))
         estimator = "harmonic"
     elif estimator == "fit":
-        direct, global_, variance = _fit(images, (footprint_response(geometry, p) for p in patterns), projector_black)
+        direct, global_, variance = _fit(images, (footprint_response(geometry, p) for p in patterns), projector_black,
+                                         complementary_pairs(patterns))
     else:
         direct, global_ = _minmax(images, projector_black)
     mask = ~np.isfinite(direct) | ~np.isfinite(global_)
