@@ -81,6 +81,18 @@ def test_first_order_light_travels_forward():
     assert np.all(np.diff(peaked) < 0) and peaked[0] > 2  # each order more isotropic than the last
 
 
+def test_a_thinner_tail_changes_only_the_noise():
+    # Orders beyond k0 traced with an eighth of the photons: the same light within the noise.
+    slab = Slab(8.0, (3.0, 5.0))
+    plain = render_slab(0.25, GEO, slab, g=0.3, bounces=9, photons=400_000, seed=2)
+    thin = render_slab(0.25, GEO, slab, g=0.3, bounces=9, photons=400_000, seed=3, tail=(4, 0.125))
+    total = lambda b: b.unit_images.sum(axis=(1, 2))  # noqa: E731
+    noise = lambda b: np.sqrt((b.unit_stderr**2).sum(axis=(1, 2)))  # noqa: E731
+    z = (total(thin) - total(plain)) / np.hypot(noise(thin), noise(plain)).clip(1e-300)
+    assert np.all(np.abs(z[1:]) < 4), z
+    assert np.all(noise(thin)[4:] > 1.5 * noise(plain)[4:])  # the tail is noisier, as it should be
+
+
 def test_orders_scale_as_sigma_s_to_the_k():
     b = render_slab(0.25, GEO, Slab(8.0), g=0.3, bounces=3, photons=100_000)
     np.testing.assert_allclose(b.images(0.1), b.unit_images * np.array([0.1, 0.01, 0.001])[:, None, None])
@@ -166,3 +178,41 @@ def test_slab_fit_recovers_a_slab_capture():
     est = fit_corrected(single, multiple, model, start, search=model, fit_blur=False)
     assert est.sigma_t == pytest.approx(0.25, rel=2e-3) and est.albedo == pytest.approx(0.8, abs=2e-3)
     assert est.g == pytest.approx(0.3, abs=5e-3)
+
+
+@pytest.fixture(scope="module")
+def slab_analysis(tmp_path_factory):
+    """A slab capture the project simulated (noise-free, its own Monte Carlo stream), analysed by the CLI."""
+    from scatterscope.cli import main
+    root = tmp_path_factory.mktemp("slab")
+    assert main(["simulate", "--model", "slab", "--height", "4", "--sheet", "1.5,2.5", "--sigma-t", "0.5",
+                 "--albedo", "0.8", "--g", "0.3", "--size", "40x30", "--no-noise", "--bits", "32", "--blur", "0",
+                 "--projector-black", "0", "--photons", "8000000", "--out", str(root / "cap")]) == 0
+    assert main(["analyze", str(root / "cap"), "--out", str(root / "an")]) == 0
+    return root
+
+
+def test_simulated_slab_capture_records_its_tank(slab_analysis):
+    truth = json.loads((slab_analysis / "cap" / "truth" / "truth.json").read_text())
+    assert truth["model"] == "slab" and truth["slab"]["sheet_mm"] == [1.5, 2.5]
+    assert "height_mm = 4.0" in (slab_analysis / "cap" / "capture.toml").read_text()
+
+
+def test_slab_analysis_recovers_its_own_capture(slab_analysis):
+    record = json.loads((slab_analysis / "an" / "result.json").read_text())
+    assert record["model"] == "slab"
+    ch = record["channels"][0]
+    # Measured 0.5036 /mm, 0.8018, 0.2938 (the model's Monte Carlo, 2e6 photons, and the capture's, 8e6,
+    # limit it: fit variants with other difference steps landed 1-2 % apart in sigma_t)
+    assert ch["sigma_t"] == pytest.approx(0.5, rel=0.01)
+    assert ch["albedo"] == pytest.approx(0.8, abs=0.01) and ch["g"] == pytest.approx(0.3, abs=0.02)
+    assert set(ch["compared"]) == {"plane"} and ch["compared"]["plane"]["albedo"] > ch["albedo"]
+
+
+def test_slab_analysis_writes_light_fields_and_the_viewer(slab_analysis):
+    import h5py
+    an = slab_analysis / "an"
+    with h5py.File(an / "lightfield.h5") as f:
+        assert f["L"].shape == (4, 32, 30, 40) and f.attrs["phase"] == "henyey-greenstein 3-D"
+    assert (an / "viewer.html").is_file() and (an / "figures" / "lightfields.png").is_file()
+    assert "plane model" in (an / "report.html").read_text()

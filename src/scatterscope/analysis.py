@@ -97,6 +97,9 @@ class Result:
     model: str = "plane"
 
 
+SLAB_PHOTONS = (2_000_000, 200_000)  # the slab's final and search models (their Monte Carlo noise: docs/analysis.md)
+
+
 def _bounce_count(medium, geometry, tol=1e-4):
     """Bounces until one holds at most ``tol`` of the light, for a generous guess of the medium."""
     return render_bounces(medium, geometry, bounces=200, tol=tol, supersample=1, n_angles=32).n_bounces + 2
@@ -106,8 +109,8 @@ def _models(model, att, geometry, patterns, estimator, slab):
     """The final and the search model; their ``bounces`` are decided by convergence."""
     if model == "slab":
         count = slab_orders(Medium(att.sigma_t, 0.95, 0.5), geometry, slab)
-        return (SlabCaptureModel(geometry, patterns, estimator, count, slab, photons=1_000_000),
-                SlabCaptureModel(geometry, patterns, estimator, count, slab, photons=200_000))
+        return (SlabCaptureModel(geometry, patterns, estimator, count, slab, photons=SLAB_PHOTONS[0]),
+                SlabCaptureModel(geometry, patterns, estimator, count, slab, photons=SLAB_PHOTONS[1]))
     count = _bounce_count(Medium(att.sigma_t, 0.95, 0.5), geometry)
     return (CaptureModel(geometry, patterns, estimator, count),
             CaptureModel(geometry, patterns, estimator, count, supersample=1, n_angles=32))
@@ -117,7 +120,7 @@ def _decomposition(model, estimate, geometry, slab, count):
     """The fitted medium under full illumination: plane ``Bounces`` with light fields, or ``SlabBounces``."""
     if model == "slab":
         return render_slab(estimate.sigma_t, geometry, slab, g=estimate.g, bounces=count, photons=2_000_000, seed=1,
-                           lightfields=4)
+                           lightfields=4, tail=SlabCaptureModel.TAIL)
     return render_bounces(Medium(estimate.sigma_t, estimate.albedo, estimate.g), geometry, bounces=count, lightfields=True)
 
 

@@ -282,8 +282,16 @@ class CaptureModel:
 class SlabCaptureModel(CaptureModel):
     """``CaptureModel`` for the finite-height slab (``transport.slab``): one Monte Carlo run tallies every pattern.
 
-    The same seed for every ``(sigma_t, g, blur)`` (common random numbers) keeps the misfit smooth in them.
+    The same seed for every ``(sigma_t, g, blur)`` (common random numbers)
+    keeps the misfit smooth in them. Orders beyond ``TAIL[0]`` are traced
+    with ``TAIL[1]`` of the photons (``render_slab``'s ``tail``).
     """
+
+    forward_differences = True
+    # a photon that moves to another pixel makes a small jump in the misfit: steps of 4 % in sigma_t
+    # (and 0.04 in g) see the slope above those jumps, where 1 % steps see mostly the jumps
+    difference_step = 0.04
+    TAIL = (6, 0.125)
 
     def __init__(self, geometry, patterns, estimator, bounces, slab, photons=1_000_000, seed=0):
         super().__init__(geometry, patterns, estimator, bounces)
@@ -293,7 +301,7 @@ class SlabCaptureModel(CaptureModel):
     def _run(self, sigma_t, g, blur):
         lit = [replace(p, blur=max(blur, 0.0)) for p in self.patterns]
         runs = render_slab(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, pattern=lit + [None],
-                           photons=self.photons, seed=self.seed)
+                           photons=self.photons, seed=self.seed, tail=self.TAIL)
         self.renders += 1
         return np.stack([self.geometry.embed(r.unit_images) for r in runs])
 
@@ -313,6 +321,42 @@ class SlabCaptureModel(CaptureModel):
             images = self._run(sigma_t, g, blur)
             self._cache[key], self._full[key[:2]] = images[:-1], images[-1]
         return self._cache[key]
+
+    def batch_pattern_images(self, sigma_t, g, blur):
+        """``(B, N, K, rows, cols)``: the pattern images of each Monte Carlo batch (the same paths as ``pattern_images``)."""
+        lit = [replace(p, blur=max(blur, 0.0)) for p in self.patterns]
+        runs = render_slab(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, pattern=lit,
+                           photons=self.photons, seed=self.seed, tail=self.TAIL, keep_batches=True)
+        self.renders += 1
+        return np.stack([self.geometry.embed(r.batch_images) for r in runs], axis=1)
+
+
+def _model_noise(objective, theta, jac):
+    """Covariance of the parameters from the model's own Monte Carlo noise, or ``None`` for a deterministic model.
+
+    A jackknife over the model's independent batches: each batch left out
+    in turn gives another model, whose Gauss-Newton step from ``theta``
+    (the Jacobian held) says where that model would have put the estimate;
+    the spread of those steps, times ``(B - 1) / B``, is the variance. It
+    keeps the noise's correlations between pixels and orders, which the
+    residual's scatter misses.
+    """
+    model = objective.model
+    if not hasattr(model, "batch_pattern_images"):
+        return None
+    sigma_t, sigma_s, g, c, blur = theta
+    batches = model.batch_pattern_images(sigma_t, g, blur)
+    total, n = batches.sum(axis=0, dtype=np.float64), len(batches)
+    weights = float(sigma_s) ** np.arange(1, batches.shape[2] + 1)
+    steps = []
+    for b in range(n):
+        images = np.tensordot((total - batches[b]) / (n - 1), weights, axes=([1], [0]))
+        sep = separate((im[..., None] for im in images), model.patterns, model.geometry, estimator=model.estimator)
+        res = _residual((sep.single[..., 0], sep.multiple[..., 0]), objective.data, objective.weights, c)
+        steps.append(np.linalg.lstsq(jac, -res, rcond=None)[0])
+    steps = np.array(steps)
+    spread = steps - steps.mean(axis=0)
+    return (n - 1) / n * spread.T @ spread
 
 
 def _scaled_residual(models, data, weights):
@@ -362,9 +406,10 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
 
     A Nelder-Mead search over ``(log sigma_t, g)`` (``sigma_s`` and ``c``
     optimal inside, the projector blur held at ``blur``) on the cheaper
-    ``search`` model, then one Gauss-Newton step of all five parameters
-    ``(sigma_t, sigma_s, g, c, blur)`` on the full model, whose Jacobian also
-    gives the intervals.
+    ``search`` model, then on the full model Gauss-Newton steps of all five
+    parameters ``(sigma_t, sigma_s, g, c, blur)``, whose Jacobian also gives
+    the intervals: the residual's scatter, plus, for a Monte Carlo model, its
+    own noise (``_model_noise``).
 
     Parameters
     ----------
@@ -407,6 +452,9 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     theta, jac, res = _gauss_newton(fine, theta, fit_blur)
     cov = np.full((5, 5), np.nan)
     cov[:jac.shape[1], :jac.shape[1]] = _covariance(jac, res, jac.shape[1])
+    noise = _model_noise(fine, theta, jac)
+    if noise is not None:
+        cov[:jac.shape[1], :jac.shape[1]] += noise
     return Estimate(*(float(v) for v in theta[:4]), _relative_rms(res, fine), model.bounces, float(theta[4]), cov)
 
 
@@ -415,10 +463,9 @@ def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
 
     Returns the parameters, the Jacobian at the last linearisation point and the residual.
     """
-    jac, res = _jacobian(objective, theta)
+    jac, res = _jacobian(objective, theta, fit_blur)
     for _ in range(steps):
-        used = jac if fit_blur else jac[:, :4]
-        step = np.linalg.lstsq(used, -res, rcond=None)[0]
+        step = np.linalg.lstsq(jac, -res, rcond=None)[0]
         trial = _bounded(theta + np.append(step, [0.0] * (5 - step.size)))
         trial[3] = objective.at(trial[0], trial[2], trial[1], trial[4])[0]
         trial_res = objective.theta_residual(trial)
@@ -427,8 +474,8 @@ def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
                 theta, res = trial, trial_res
             break
         theta = trial
-        jac, res = _jacobian(objective, theta)
-    return theta, (jac if fit_blur else jac[:, :4]), res
+        jac, res = _jacobian(objective, theta, fit_blur)
+    return theta, jac, res
 
 
 def landscape(single, multiple, model, estimate, n_g=9, n_s=21, weights=None):
@@ -477,10 +524,18 @@ def _relative_rms(res, objective):
     return float(np.sqrt(res @ res / max(n, 1)))
 
 
-def _jacobian(objective, theta):
-    """Residual and its Jacobian in ``(sigma_t, sigma_s, g, c, blur)``: central differences, ``c`` analytic."""
+def _jacobian(objective, theta, fit_blur=True):
+    """Residual and its Jacobian in ``(sigma_t, sigma_s, g, c[, blur])``: ``c`` analytic, the rest by differences.
+
+    Central differences, or forward ones where the model says its renders
+    are dear (``forward_differences``): with common random numbers both
+    are smooth, and the forward ones cost half the renders. Steps are
+    ``difference_step`` of ``sigma_t`` and the same in ``g`` (the model's; 1 % by default).
+    """
     base = objective.theta_residual(theta)
-    steps = (0.01 * theta[0], 0.01 * theta[1], 0.01, None, 0.05)
+    relative = getattr(objective.model, "difference_step", 0.01)
+    steps = (relative * theta[0], 0.01 * theta[1], relative, None, 0.05)[:5 if fit_blur else 4]
+    forward = getattr(objective.model, "forward_differences", False)
     cols = []
     for i, h in enumerate(steps):
         if h is None:  # c enters linearly
@@ -489,6 +544,9 @@ def _jacobian(objective, theta):
             continue
         up, down = theta.copy(), theta.copy()
         up[i] += h
+        if forward:
+            cols.append((objective.theta_residual(up) - base) / h)
+            continue
         down[i] = max(down[i] - h, 0.0) if i == 4 else down[i] - h
         cols.append((objective.theta_residual(up) - objective.theta_residual(down)) / (up[i] - down[i]))
     return np.stack(cols, axis=1), base

@@ -137,7 +137,7 @@ def plot_bounce_profiles(distance, profiles, stem, length_unit="px", bounces=8):
     fig, ax = plt.subplots(figsize=(6.5, 4.0), dpi=120)
     peaks = []
     for k, prof in enumerate(profiles, start=1):
-        norm = prof / prof.max()
+        norm = prof / max(float(prof.max()), 1e-300)  # a bounce with no light (sigma_s at 0) stays at 0
         peaks.append(float(distance[int(np.argmax(prof))]))
         ax.plot(distance, norm, "-" if k <= len(LINES) else "--", color=LINES[(k - 1) % len(LINES)], lw=1.5,
                 label=f"bounce {k}")

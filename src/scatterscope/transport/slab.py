@@ -89,7 +89,8 @@ class SlabBounces:
     ``unit_lightfields[k - 1]`` (when kept) is the fluence of order-``k``
     light, integrated over the depth and the polar angle, per radian of
     azimuth (``angles``, rad, travel direction, 0 = +x, pi/2 = +y): the
-    slab's counterpart of the plane model's ``L_k``.
+    slab's counterpart of the plane model's ``L_k``. ``batch_images``
+    (when kept) holds each independent batch's ``unit_images``, ``(B, K, ny, nx)``.
     """
 
     sigma_t: float
@@ -101,6 +102,7 @@ class SlabBounces:
     photons: int
     unit_lightfields: np.ndarray | None = None
     angles: np.ndarray | None = None
+    batch_images: np.ndarray | None = None
 
     @property
     def n_bounces(self):
@@ -207,8 +209,23 @@ def _trace(out, fields, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g
                 dx, dy, dz = _turn(dx, dy, dz, mu, 2.0 * math.pi * _uniform(state))
 
 
+def _tally(sigma_t, geometry, slab, g, bounces, table, photons, seeds, batches, n_fields, n_angles):
+    """One run of ``_trace``: ``out (batch, pattern, order, y, x)``, the azimuthal fields and photons per batch."""
+    per_batch = max(1, int(photons) // batches)
+    (ex, ey), (tx, ty) = geometry.local_entry()
+    z0, z1 = slab.band
+    w0 = geometry.beam_width * (z1 - z0) / per_batch
+    out = np.zeros((batches, len(table), bounces, geometry.ny, geometry.nx))
+    fields = np.zeros((batches, n_fields, int(n_angles), geometry.ny, geometry.nx) if n_fields > 0 else (batches, 0, 1, 1, 1))
+    wx, wy = geometry.direction
+    _trace(out, fields, seeds.generate_state(batches, dtype=np.uint64), per_batch,
+           (ex, ey, tx, ty, geometry.entry_length), wx, wy, w0, (z0, z1), float(slab.height), float(sigma_t),
+           float(g), table)
+    return out, fields, per_batch
+
+
 def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, photons=1_000_000, seed=0, batches=16,
-                exact_first=True, lightfields=0, n_angles=32):
+                exact_first=True, lightfields=0, n_angles=32, tail=None, keep_batches=False):
     """Bounce images of the slab at ``sigma_s = 1``: ``I_1`` exact, ``I_2..I_K`` by Monte Carlo.
 
     Parameters
@@ -231,6 +248,15 @@ def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, phot
         Keep the angular distribution of the first this many orders of light
         (``SlabBounces.unit_lightfields``; for the first pattern), in
         ``n_angles`` azimuth bins, one centred on the beam.
+    tail : (int, float), optional
+        ``(k0, share)``: trace orders beyond ``k0`` with only ``share`` of
+        the photons, in a second run on a stream of its own. The high
+        orders hold little of the light and cost most of the collisions
+        (every photon makes all ``bounces``), so this buys speed for some
+        noise where it matters least; both runs keep common random numbers.
+    keep_batches : bool
+        Keep each batch's images (``SlabBounces.batch_images``, float32), for
+        the noise of whatever is computed from them (a jackknife).
 
     Returns
     -------
@@ -241,18 +267,16 @@ def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, phot
     many = isinstance(pattern, (list, tuple))
     patterns = list(pattern) if many else [pattern]
     batches, bounces = int(batches), int(bounces)
-    per_batch = max(1, int(photons) // batches)
-    (ex, ey), (tx, ty) = geometry.local_entry()
-    z0, z1 = slab.band
-    w0 = geometry.beam_width * (z1 - z0) / per_batch
     table = np.array([(0.0, 1.0, 0.0, 0.0) if p is None else (float(p.code), p.width, p.shift, p.blur) for p in patterns])
-    out = np.zeros((batches, len(patterns), bounces, geometry.ny, geometry.nx))
-    n_fields = min(int(lightfields), bounces - 1)
-    fields = np.zeros((batches, n_fields, int(n_angles), geometry.ny, geometry.nx) if n_fields > 0 else (batches, 0, 1, 1, 1))
-    seeds = np.random.SeedSequence(int(seed)).generate_state(batches, dtype=np.uint64)
+    head = bounces if tail is None else max(1, min(bounces, int(tail[0])))
+    n_fields = min(int(lightfields), head - 1)
+    out, fields, per_batch = _tally(sigma_t, geometry, slab, g, head, table, photons, np.random.SeedSequence(int(seed)),
+                                    batches, n_fields, n_angles)
+    if head < bounces:
+        rest, _, _ = _tally(sigma_t, geometry, slab, g, bounces, table, max(batches, int(photons * tail[1])),
+                            np.random.SeedSequence([int(seed), 1]), batches, 0, n_angles)
+        out = np.concatenate([out, rest[:, :, head:]], axis=2)
     wx, wy = geometry.direction
-    _trace(out, fields, seeds, per_batch, (ex, ey, tx, ty, geometry.entry_length), wx, wy, w0, (z0, z1),
-           float(slab.height), float(sigma_t), float(g), table)
     # albedo 1 makes order k the image at sigma_s = sigma_t: divide by sigma_t^k for sigma_s = 1
     scale = (float(sigma_t) ** -np.arange(1, bounces + 1))[:, None, None]
     results = []
@@ -262,7 +286,12 @@ def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, phot
         if exact_first:
             images[0] = slab_single(Medium(sigma_t, 1.0, g), geometry, slab, pattern=p) / sigma_t
             stderr[0] = 0.0
-        results.append(SlabBounces(float(sigma_t), float(g), geometry, slab, images, stderr, per_batch * batches))
+        kept = None
+        if keep_batches:
+            kept = (out[:, q] * scale).astype(np.float32)
+            kept[:, 0] = images[0]
+        results.append(SlabBounces(float(sigma_t), float(g), geometry, slab, images, stderr, per_batch * batches,
+                                   batch_images=kept))
     if n_fields > 0:
         width = 2.0 * math.pi / int(n_angles)
         unit = fields.mean(axis=0) * (float(sigma_t) ** -np.arange(1, n_fields + 1))[:, None, None, None] / width
