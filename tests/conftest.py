@@ -19,3 +19,13 @@ def mitsuba():
     if not folder.is_dir():
         pytest.skip(f"SHARED DATA MISSING: {folder} not found; these checks did not run")
     return folder
+
+
+def analysed_milk(root, *options):
+    """Simulate a small noise-free milk (0.5 /mm, 0.8, 0.3; 40 x 30) into ``root/cap``, analyse it into ``root/an``."""
+    from scatterscope.cli import main
+
+    assert main(["simulate", "--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3", "--size", "40x30",
+                 "--no-noise", "--bits", "32", "--blur", "0", "--out", str(root / "cap")]) == 0
+    assert main(["analyze", str(root / "cap"), *options, "--out", str(root / "an")]) == 0
+    return root / "an"

@@ -6,6 +6,7 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 import tifffile
+from conftest import analysed_milk
 
 from scatterscope import Geometry
 from scatterscope.cli import main
@@ -14,13 +15,7 @@ from scatterscope import viz
 
 @pytest.fixture(scope="module")
 def analysis(tmp_path_factory):
-    root = tmp_path_factory.mktemp("report")
-    cap = root / "cap"
-    assert main(["simulate", "--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3", "--size", "40x30",
-                 "--no-noise", "--bits", "32", "--blur", "0", "--out", str(cap)]) == 0
-    out = root / "an"
-    assert main(["analyze", str(cap), "--estimator", "minmax", "--out", str(out)]) == 0
-    return out
+    return analysed_milk(tmp_path_factory.mktemp("report"), "--estimator", "minmax")
 
 
 def test_analyze_writes_a_self_contained_report(analysis):

@@ -93,6 +93,35 @@ def test_a_thinner_tail_changes_only_the_noise():
     assert np.all(noise(thin)[4:] > 1.5 * noise(plain)[4:])  # the tail is noisier, as it should be
 
 
+def test_fresnel_reflectance():
+    from scatterscope.transport.slab import _fresnel
+    assert _fresnel(1.0, 1.5) == pytest.approx(0.04)  # ((n - 1) / (n + 1))^2 at normal incidence
+    assert _fresnel(0.3, 1.0) == pytest.approx(0.0, abs=1e-15)
+    critical = math.sqrt(1 - 1 / 1.33**2)  # cosine of the critical angle
+    assert _fresnel(critical - 1e-6, 1.33) == 1.0 and _fresnel(critical + 1e-3, 1.33) < 1.0
+    # Brewster's angle: the p-polarised part vanishes, R = rs^2 / 2
+    mu = math.cos(math.atan(1 / 1.5))
+    cos_t = math.sqrt(1 - (1.5 * math.sqrt(1 - mu * mu)) ** 2)
+    assert _fresnel(mu, 1.5) == pytest.approx(0.5 * ((1.5 * mu - cos_t) / (1.5 * mu + cos_t)) ** 2)
+
+
+def test_refractive_surface():
+    slab, water = Slab(8.0, (3.0, 5.0)), Slab(8.0, (3.0, 5.0), 1.33)
+    default = render_slab(0.25, GEO, slab, g=0.3, bounces=3, photons=50_000, seed=4)
+    matched = render_slab(0.25, GEO, Slab(8.0, (3.0, 5.0), 1.0), g=0.3, bounces=3, photons=50_000, seed=4)
+    np.testing.assert_array_equal(default.unit_images, matched.unit_images)  # index 1 is the default, exactly
+    # The beam never meets the surface, so the Monte Carlo's I_1 is the closed form times T(0) / n^2.
+    wet = render_slab(0.25, GEO, water, g=0.3, bounces=4, photons=400_000, seed=4, exact_first=False)
+    exact = slab_single(Medium(0.25, 1.0, 0.3), GEO, water) / 0.25
+    assert water.camera_transmittance == pytest.approx((1 - (0.33 / 2.33) ** 2) / 1.33**2)
+    assert wet.unit_images[0].sum() / exact.sum() == pytest.approx(1.0, abs=3e-3)
+    # What the surface reflects back (all of it past the critical angle) scatters again: each higher
+    # order keeps more light, relative to I_1, than the index-matched tank's.
+    dry = render_slab(0.25, GEO, slab, g=0.3, bounces=4, photons=400_000, seed=4)
+    gain = (wet.unit_images.sum(axis=(1, 2)) / wet.unit_images[0].sum()) / (dry.unit_images.sum(axis=(1, 2)) / dry.unit_images[0].sum())
+    assert np.all(np.diff(gain) > 0.01) and gain[1] > 1.01
+
+
 def test_orders_scale_as_sigma_s_to_the_k():
     b = render_slab(0.25, GEO, Slab(8.0), g=0.3, bounces=3, photons=100_000)
     np.testing.assert_allclose(b.images(0.1), b.unit_images * np.array([0.1, 0.01, 0.001])[:, None, None])

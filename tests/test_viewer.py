@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import analysed_milk
 
 from scatterscope import Geometry, Pattern
-from scatterscope.cli import main
 from scatterscope.fit import CaptureModel, separated_components
 from scatterscope.viewer import angular, read_viewer_data, recombine
 
@@ -18,13 +18,7 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 @pytest.fixture(scope="module")
 def analysis(tmp_path_factory):
-    root = tmp_path_factory.mktemp("viewer")
-    cap = root / "cap"
-    assert main(["simulate", "--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3", "--size", "40x30",
-                 "--no-noise", "--bits", "32", "--blur", "0", "--out", str(cap)]) == 0
-    out = root / "an"
-    assert main(["analyze", str(cap), "--out", str(out)]) == 0
-    return out
+    return analysed_milk(tmp_path_factory.mktemp("viewer"))
 
 
 def test_bounce_shares_recombine_to_the_modelled_separation():

@@ -185,15 +185,18 @@ def _candidates(model, estimate, g_grid, count=5):
             np.stack([p[1] for p in parts]).astype(np.float32))
 
 
-def capture_slab(capture):
-    """The capture's tank as a ``Slab`` in pixels, or ``None`` without ``medium.height_mm`` and a pixel size."""
+def capture_slab(capture, index=1.0):
+    """The capture's tank as a ``Slab`` in pixels (surface of refractive ``index``), or ``None`` without
+    ``medium.height_mm`` and a pixel size."""
     if capture.height_mm is None or capture.pixel_size_mm is None:
         return None
     px = capture.pixel_size_mm
-    return Slab(capture.height_mm / px, None if capture.sheet_mm is None else tuple(v / px for v in capture.sheet_mm))
+    return Slab(capture.height_mm / px, None if capture.sheet_mm is None else tuple(v / px for v in capture.sheet_mm),
+                float(index))
 
 
-def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, progress=None, compare=True):
+def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, progress=None, compare=True,
+            refractive_index=1.0):
     """Analyse every channel of ``capture`` (paper Sec. 5, with the separation modelled).
 
     Parameters
@@ -214,6 +217,9 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
     compare : bool
         With the slab model, also fit the paper's plane model (at the
         search resolution) and keep it in ``ChannelResult.compared``.
+    refractive_index : float
+        The slab's liquid under an air surface (``transport.slab.Slab``);
+        1, index-matched, by default.
 
     Returns
     -------
@@ -223,7 +229,7 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
         raise AnalysisError("a swept capture holds an inhomogeneous object: separate it (scatterscope separate); "
                             "the analysis fits one homogeneous medium")
     progress = progress or (lambda fraction, message: None)
-    slab = capture_slab(capture)
+    slab = capture_slab(capture, refractive_index)
     if model == "auto":
         model = "plane" if slab is None else "slab"
     if model == "slab" and slab is None:

@@ -19,9 +19,10 @@ from ..patterns import PatternSet
 from ..store import OutputExistsError, output_folder, write_lightfield, write_png, write_tiff, write_toml
 from ..report import summary_text
 from ..transport import render_bounces, render_mc
-from ..transport.slab import Slab, render_slab
+from ..analysis import capture_slab
+from ..transport.slab import render_slab
 from . import analysis, info, lab, separation
-from ._args import UsageError, medium_args, medium_in_px, positive_int, size
+from ._args import UsageError, index_arg, medium_args, medium_in_px, positive_int, size
 
 DEMO_MEDIUM = {"sigma_t": 0.5, "albedo": 0.8, "g": 0.3}
 
@@ -38,6 +39,7 @@ def _parser():
     r.add_argument("--model", choices=("plane", "slab"), default="plane",
                    help="the paper's plane model (default) or the finite-height slab (needs medium.height_mm; Monte Carlo)")
     r.add_argument("--method", choices=("solver", "mc"), default="solver", help="plane model: deterministic solver (default) or Monte Carlo")
+    index_arg(r)
     r.add_argument("--phase", choices=("paper", "flatland"), default="paper", help="in-plane phase function (default: the paper's)")
     r.add_argument("--angles", type=positive_int, default=64, help="solver: direction bins (default 64)")
     r.add_argument("--supersample", type=positive_int, default=2, help="solver: grid cells per pixel side (default 2)")
@@ -72,7 +74,7 @@ def _render(info, medium, args, out):
     geo = info.geometry
     start = time.perf_counter()
     if args.model == "slab":
-        b = render_slab(medium.sigma_t, geo, _slab(info), g=medium.g, bounces=args.bounces, photons=args.photons,
+        b = render_slab(medium.sigma_t, geo, _slab(info, args.refractive_index), g=medium.g, bounces=args.bounces, photons=args.photons,
                         seed=args.seed)
         images, stderr = b.images(medium.sigma_s), b.stderr(medium.sigma_s)
         noise = np.linalg.norm(stderr, axis=(1, 2)) / np.maximum(np.linalg.norm(images, axis=(1, 2)), 1e-300)
@@ -109,15 +111,14 @@ def _render(info, medium, args, out):
     return summary, images
 
 
-def _slab(info):
+def _slab(info, index):
     """The capture's tank depth and light sheet in pixels, for the slab model."""
     if info.height_mm is None:
         raise UsageError(f"{info.folder / 'capture.toml'}: medium.height_mm: the slab model needs the depth of the liquid")
     if info.pixel_size_mm is None:
         raise UsageError(f"{info.folder / 'capture.toml'}: camera.pixel_size_mm: the slab model needs it to put "
                          "medium.height_mm in pixels")
-    px = info.pixel_size_mm
-    return Slab(info.height_mm / px, None if info.sheet_mm is None else tuple(v / px for v in info.sheet_mm))
+    return capture_slab(info, index)
 
 
 def cmd_render(args):

@@ -44,6 +44,19 @@ def medium_args(p, required=True):
     p.add_argument("--g", type=number, required=required, help="Henyey-Greenstein mean cosine, in (-1, 1)")
 
 
+def refractive_index(text):
+    value = number(text)
+    if not value >= 1.0:
+        raise argparse.ArgumentTypeError(f"a refractive index is >= 1, got {text!r}")
+    return value
+
+
+def index_arg(p):
+    p.add_argument("--refractive-index", type=refractive_index, default=1.0, metavar="N",
+                   help="slab: the liquid's index under an air surface (Fresnel, total internal reflection); "
+                        "default 1, index-matched (see docs/model.md)")
+
+
 def _numbers(text, count, example):
     try:
         values = tuple(float(v) for v in text.split(","))

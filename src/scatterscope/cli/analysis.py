@@ -14,7 +14,7 @@ from ..report import build_report, result_record, summary_text
 from ..separate import Separation
 from ..store import output_folder, write_lightfield, write_tiff
 from ..viewer import viewer_arrays, write_viewer_data
-from ._args import UsageError
+from ._args import UsageError, index_arg
 from .separation import write_separation
 
 
@@ -26,6 +26,7 @@ def add_parsers(sub):
     a.add_argument("--estimator", choices=("fit", "minmax"), default="fit",
                    help="separation estimator (default fit: no noise bias; minmax is the paper's)")
     a.add_argument("--blur", type=float, help="the projector's blur across the stripes, px, if known (default: fitted)")
+    index_arg(a)
     a.add_argument("--no-compare", dest="compare", action="store_false",
                    help="with the slab model, skip the plane model's fit beside it (saves its time)")
     a.add_argument("--out", type=Path, help="output folder (default: analysis-<capture name>)")
@@ -95,7 +96,8 @@ def run_analyze(args):
     out = args.out or Path(f"analysis-{Path(args.capture).resolve().name}")
     with output_folder(out, force=args.force) as tmp:
         result = analyze(cap, model=args.model, estimator=args.estimator, blur=args.blur, strict=not args.force,
-                         progress=Progress(), compare=args.compare)
+                         progress=Progress(), compare=args.compare,
+                         refractive_index=args.refractive_index)
         record = result_record(result, cap)
         write_analysis(tmp, result, record, cap.read(cap.images[0])[0])
         build_report(tmp)

@@ -15,7 +15,7 @@ from ..separate import ESTIMATORS
 from ..simulate import Rig, default_geometry, simulate_sweep
 from ..viz import plot_width_study
 from ..store import output_folder, write_tiff
-from ._args import UsageError, medium_args, medium_in_px, number, pair, positive_int, size, triple
+from ._args import UsageError, index_arg, medium_args, medium_in_px, number, pair, positive_int, size, triple
 
 
 def add_parsers(sub):
@@ -29,6 +29,7 @@ def add_parsers(sub):
                       help="slab: heights between which the light enters, mm (light.sheet_mm; default the whole depth)")
     tank.add_argument("--photons", type=positive_int, default=4_000_000,
                       help="slab: Monte Carlo photons for all the images (default 4e6)")
+    index_arg(tank)
     sw = sm.add_argument_group("a swept 3-D object instead of one medium (paper Sec. 4.2)")
     sw.add_argument("--slice", type=triple, action="append", metavar="SIGMA_T,ALBEDO,G",
                     help="one cross-section of the object; repeat for each (replaces --sigma-t/--albedo/--g)")
@@ -130,7 +131,7 @@ def _tank(args, plan):
     from ..analysis import capture_slab
 
     try:
-        return capture_slab(plan)
+        return capture_slab(plan, args.refractive_index)
     except ValueError as exc:
         raise UsageError(f"simulate: {exc} (--height {plan.height_mm:g} mm, --sheet {plan.sheet_mm})") from None
 
@@ -168,7 +169,8 @@ def write_simulation(folder, plan, sims, media, rig, seconds, slab=None, photons
         "seconds": round(seconds, 3),
     }
     if slab is not None:
-        record["slab"] = {"height_mm": plan.height_mm, "sheet_mm": plan.sheet_mm, "photons": photons,
+        record["slab"] = {"height_mm": plan.height_mm, "sheet_mm": plan.sheet_mm, "refractive_index": slab.index,
+                          "photons": photons,
                           "note": "truth images carry the Monte Carlo's noise"}
     if plan.sweep is not None:
         record["sweep"] = [{"position_mm": pos, **_medium_record(m, plan.to_px(1.0))} for (pos, _, _), m in zip(plan.sweep, media)]

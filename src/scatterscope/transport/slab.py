@@ -53,14 +53,23 @@ class Slab:
         ``H``, floor to surface.
     sheet : (float, float) or None
         Heights ``(z0, z1)`` between which the light enters; all of ``[0, H]`` by default.
+    index : float
+        Refractive index of the liquid under an air surface: 1 (index-matched,
+        the default) lets all light out; above 1 the surface reflects
+        (Fresnel, total internal reflection past the critical angle) and the
+        camera sees the transmitted radiance, ``T(0) / n^2`` of it. The side
+        walls stay index-matched.
     """
 
     height: float
     sheet: tuple | None = None
+    index: float = 1.0
 
     def __post_init__(self):
         if not (math.isfinite(self.height) and self.height > 0):
             raise ValueError(f"slab height must be > 0 px, got {self.height!r}")
+        if not (math.isfinite(self.index) and self.index >= 1.0):
+            raise ValueError(f"refractive index must be >= 1, got {self.index!r}")
         z0, z1 = self.band
         if not 0.0 <= z0 < z1 <= self.height:
             raise ValueError(f"sheet {self.sheet!r} must satisfy 0 <= z0 < z1 <= height = {self.height:g}")
@@ -68,6 +77,12 @@ class Slab:
     @property
     def band(self):
         return (0.0, float(self.height)) if self.sheet is None else (float(self.sheet[0]), float(self.sheet[1]))
+
+    @property
+    def camera_transmittance(self):
+        """Radiance out through the surface, straight up, per radiance inside: ``(1 - R(0)) / n^2``."""
+        r = ((self.index - 1.0) / (self.index + 1.0)) ** 2
+        return (1.0 - r) / self.index**2
 
     def escape_depth(self, sigma_t):
         """``integral over the sheet of exp(-sigma_t (H - z)) dz``, px: light sent up from the sheet that reaches the surface."""
@@ -78,7 +93,8 @@ class Slab:
 def slab_single(medium, geometry, slab, *, pattern=None):
     """``I_1`` of the slab in closed form, region-local (ny, nx); radiance per unit irradiance."""
     fluence = beam_fluence(geometry, medium.sigma_t, pattern=pattern)
-    return medium.sigma_s * float(henyey_greenstein(0.0, medium.g)) * fluence * slab.escape_depth(medium.sigma_t)
+    return (medium.sigma_s * float(henyey_greenstein(0.0, medium.g)) * fluence * slab.escape_depth(medium.sigma_t)
+            * slab.camera_transmittance)
 
 
 @dataclass(frozen=True, eq=False)
@@ -163,8 +179,49 @@ def _turn(dx, dy, dz, mu, phi):
     return nx, ny, nz
 
 
+@njit(cache=True)
+def _fresnel(mu, index):
+    """Unpolarised Fresnel reflectance leaving a medium of ``index`` into air at incidence cosine ``mu``; 1 past the critical angle."""
+    sin_t = index * math.sqrt(max(0.0, 1.0 - mu * mu))
+    if sin_t >= 1.0:
+        return 1.0
+    cos_t = math.sqrt(1.0 - sin_t * sin_t)
+    rs = (index * mu - cos_t) / (index * mu + cos_t)
+    rp = (index * cos_t - mu) / (index * cos_t + mu)
+    return 0.5 * (rs * rs + rp * rp)
+
+
+@njit(cache=True)
+def _fly(px, py, pz, dx, dy, dz, w, nx, ny, h, sigma_t, index, state):
+    """One flight to the next collision; the weight is 0 where the photon is gone.
+
+    Index-matched (``index == 1``): a collision forced before the walls, the
+    weight taking its probability. With a refractive surface a flight that
+    would leave through it either collides (with that probability, the
+    weight kept) or reaches the surface and is reflected, the weight taking
+    the Fresnel reflectance (1 under total internal reflection), and flies on.
+    """
+    while True:
+        reach = _exit(px, py, pz, dx, dy, dz, nx, ny, h)
+        hit = -math.expm1(-sigma_t * reach)
+        if hit <= 0.0:
+            return px, py, pz, dz, 0.0
+        if index == 1.0 or dz <= 0.0 or (h - pz) > dz * reach * (1.0 + 1e-12):
+            w *= hit  # forced collision before the walls
+            t = -math.log1p(-_uniform(state) * hit) / sigma_t
+            return px + t * dx, py + t * dy, pz + t * dz, dz, w
+        xi = _uniform(state)
+        if xi < hit:
+            t = -math.log1p(-xi) / sigma_t
+            return px + t * dx, py + t * dy, pz + t * dz, dz, w
+        w *= _fresnel(dz, index)
+        if w <= 0.0:
+            return px, py, pz, dz, 0.0
+        px, py, pz, dz = px + reach * dx, py + reach * dy, h, -dz
+
+
 @njit(parallel=True, cache=True)
-def _trace(out, fields, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, patterns):
+def _trace(out, fields, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, patterns, index):
     """Trace photons once and tally every pattern, ``out[batch, pattern, order, y, x]``, and, for the first
     pattern, the azimuth of the light arriving at each collision, ``fields[batch, order - 1, azimuth, y, x]``."""
     batches, n_patterns, bounces, ny, nx = out.shape
@@ -172,6 +229,7 @@ def _trace(out, fields, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g
     phi0 = math.atan2(wy, wx)
     ex, ey, tx, ty, length = entry
     norm = (1.0 - g * g) / (4.0 * math.pi)
+    camera = (1.0 - _fresnel(1.0, index)) / (index * index)  # out through the surface, straight up (n^2 law)
     for b in prange(batches):
         state = np.array([seeds[b]], dtype=np.uint64)
         img = out[b]
@@ -187,18 +245,14 @@ def _trace(out, fields, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g
             pz = band[0] + (band[1] - band[0]) * _uniform(state)
             dx, dy, dz = wx, wy, 0.0
             for k in range(bounces):
-                reach = _exit(px, py, pz, dx, dy, dz, nx, ny, h)
-                hit = -math.expm1(-sigma_t * reach)
-                if hit <= 0.0:
+                px, py, pz, dz, w = _fly(px, py, pz, dx, dy, dz, w, nx, ny, h, sigma_t, index, state)
+                if w <= 0.0:
                     break
-                w *= hit  # forced collision before the walls
-                t = -math.log1p(-_uniform(state) * hit) / sigma_t
-                px, py, pz = px + t * dx, py + t * dy, pz + t * dz
                 ix, iy = int(px), int(py)
                 if 0 <= ix < nx and 0 <= iy < ny and 0.0 <= pz <= h:
                     # next event toward the camera, straight up (albedo 1: weights of sigma_s = sigma_t)
                     p_up = norm / (1.0 + g * g - 2.0 * g * dz) ** 1.5
-                    e = w * p_up * math.exp(-sigma_t * (h - pz))
+                    e = w * p_up * math.exp(-sigma_t * (h - pz)) * camera
                     for q in range(n_patterns):
                         img[q, k, iy, ix] += e * lit[q]
                     if 1 <= k <= n_fields:  # collision estimator of the fluence of order-k light
@@ -220,7 +274,7 @@ def _tally(sigma_t, geometry, slab, g, bounces, table, photons, seeds, batches, 
     wx, wy = geometry.direction
     _trace(out, fields, seeds.generate_state(batches, dtype=np.uint64), per_batch,
            (ex, ey, tx, ty, geometry.entry_length), wx, wy, w0, (z0, z1), float(slab.height), float(sigma_t),
-           float(g), table)
+           float(g), table, float(slab.index))
     return out, fields, per_batch
 
 
