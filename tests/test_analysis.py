@@ -116,3 +116,14 @@ def test_a_swept_capture_is_not_analysed_as_one_medium(tmp_path, capsys):
     assert main(["simulate", "--slice", "0.5,0.8,0.3", "--slice", "0.2,0.9,0.3", "--size", "20x20", "--out", str(cap)]) == 0
     assert main(["analyze", str(cap), "--out", str(tmp_path / "an")]) == 3
     assert "swept" in capsys.readouterr().err
+
+
+def test_intervals_ignore_a_parameter_that_was_not_estimated():
+    # With the blur held (--blur given, or the plane fit beside the slab) its row of cov is NaN.
+    from scatterscope.fit import Estimate
+    cov = np.full((5, 5), np.nan)
+    cov[:4, :4] = np.diag([1e-4, 4e-4, 9e-4, 1.0])
+    e = Estimate(0.25, 0.2, 0.3, 1.0, 0.0, 8, 0.0, cov)
+    assert e.interval("sigma_t") == pytest.approx((0.25 - 1.96 * 0.01, 0.25 + 1.96 * 0.01), rel=1e-3)
+    lo, hi = e.interval("albedo")
+    assert lo < 0.8 < hi and np.isnan(e.interval("blur")[0])

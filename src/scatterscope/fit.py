@@ -227,7 +227,8 @@ class Estimate:
             grad[:2] = 1.0, -1.0
         else:
             grad[:2] = -self.sigma_s / self.sigma_t**2, 1.0 / self.sigma_t
-        half = Z95 * math.sqrt(max(float(grad @ self.cov @ grad), 0.0))
+        used = grad != 0.0  # a parameter not estimated (NaN in cov) must not spoil the others
+        half = Z95 * math.sqrt(max(float(grad[used] @ self.cov[np.ix_(used, used)] @ grad[used]), 0.0))
         value = getattr(self, name)
         return (value - half, value + half)
 
