@@ -168,8 +168,7 @@ def _channel(single, multiple, variances, samples, geometry, patterns, estimator
     compared = {}
     if model == "slab" and compare:
         progress(0.95, "the plane model's fit, for comparison")
-        plane = CaptureModel(geometry, patterns, estimator, _bounce_count(Medium(att.sigma_t, 0.95, 0.5), geometry),
-                             supersample=1, n_angles=32)
+        plane = _models("plane", att, geometry, patterns, estimator, None)[1]  # at the search resolution
         compared["plane"] = fit_corrected(single, multiple, plane, estimate, blur=estimate.blur, fit_blur=False,
                                           weights=weights)
         stage("plane model, for comparison")

@@ -299,12 +299,15 @@ class SlabCaptureModel(CaptureModel):
         self.slab, self.photons, self.seed = slab, int(photons), int(seed)
         self._full = {}
 
-    def _run(self, sigma_t, g, blur):
+    def _render(self, sigma_t, g, blur, keep_batches=False):
+        """One run for every pattern (blurred by ``blur``) and, last, the full illumination."""
         lit = [replace(p, blur=max(blur, 0.0)) for p in self.patterns]
-        runs = render_slab(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, pattern=lit + [None],
-                           photons=self.photons, seed=self.seed, tail=self.TAIL)
         self.renders += 1
-        return np.stack([self.geometry.embed(r.unit_images) for r in runs])
+        return render_slab(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, pattern=lit + [None],
+                           photons=self.photons, seed=self.seed, tail=self.TAIL, keep_batches=keep_batches)
+
+    def _run(self, sigma_t, g, blur):
+        return np.stack([self.geometry.embed(r.unit_images) for r in self._render(sigma_t, g, blur)])
 
     def unit_images(self, sigma_t, g, pattern=None):
         key = (float(sigma_t), float(g))
@@ -325,10 +328,7 @@ class SlabCaptureModel(CaptureModel):
 
     def batch_pattern_images(self, sigma_t, g, blur):
         """``(B, N, K, rows, cols)``: the pattern images of each Monte Carlo batch (the same paths as ``pattern_images``)."""
-        lit = [replace(p, blur=max(blur, 0.0)) for p in self.patterns]
-        runs = render_slab(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, pattern=lit,
-                           photons=self.photons, seed=self.seed, tail=self.TAIL, keep_batches=True)
-        self.renders += 1
+        runs = self._render(sigma_t, g, blur, keep_batches=True)[:-1]
         return np.stack([self.geometry.embed(r.batch_images) for r in runs], axis=1)
 
 
