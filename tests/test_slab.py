@@ -194,19 +194,21 @@ def test_render_slab_command(mitsuba, tmp_path, capsys):
 
 
 def test_slab_fit_recovers_a_slab_capture():
-    # The corrected fit with the slab model, on a capture the slab model made (same seed: the model is
-    # exact, so this checks the wiring: patterns tallied in one run, sigma_s a weighting, the separation
-    # modelled). The Mitsuba captures are the independent check (docs/model.md).
+    # The corrected fit with the slab model, on a capture the slab model made from the paths it keeps
+    # (anchored at the truth; the start is near enough not to re-anchor, so the model is exact): this
+    # checks the wiring, patterns tallied in one run, the reweighting to other (sigma_t, g), sigma_s a
+    # weighting, the separation modelled. The Mitsuba captures are the independent check (docs/model.md).
     from scatterscope import Pattern
     from scatterscope.fit import Estimate, SlabCaptureModel, fit_corrected
     geo = Geometry((0, 0, 40, 30), ((0.0, 5.0), (0.0, 25.0)), 0.0)
     patterns = [Pattern(4.0, float(k)) for k in range(8)]
     model = SlabCaptureModel(geo, patterns, "fit", 10, Slab(8.0, (3.0, 5.0)), photons=100_000)
     single, multiple = model.separated(0.25, 0.3, 0.2)
-    start = Estimate(0.23, 0.15, 0.45, 1.0, 0.0, 10)
+    start = Estimate(0.246, 0.17, 0.315, 1.0, 0.0, 10)
     est = fit_corrected(single, multiple, model, start, search=model, fit_blur=False)
-    assert est.sigma_t == pytest.approx(0.25, rel=2e-3) and est.albedo == pytest.approx(0.8, abs=2e-3)
-    assert est.g == pytest.approx(0.3, abs=5e-3)
+    assert model.renders == 1  # never re-anchored
+    assert est.sigma_t == pytest.approx(0.25, rel=1e-4) and est.albedo == pytest.approx(0.8, abs=1e-4)
+    assert est.g == pytest.approx(0.3, abs=1e-4)
 
 
 @pytest.fixture(scope="module")

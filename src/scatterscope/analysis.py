@@ -11,7 +11,7 @@ converts to the capture's unit.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -117,10 +117,17 @@ def _models(model, att, geometry, patterns, estimator, slab):
 
 
 def _decomposition(model, estimate, geometry, slab, count):
-    """The fitted medium under full illumination: plane ``Bounces`` with light fields, or ``SlabBounces``."""
-    if model == "slab":
-        return render_slab(estimate.sigma_t, geometry, slab, g=estimate.g, bounces=count, photons=2_000_000, seed=1,
-                           lightfields=4, tail=SlabCaptureModel.TAIL)
+    """The fitted medium under full illumination: plane ``Bounces`` with light fields, or ``SlabBounces``.
+
+    The slab's images are the final model's paths reweighted to the
+    estimate; its light fields (orders 1-4, for the figures) come from a
+    smaller run of their own.
+    """
+    if isinstance(model, SlabCaptureModel):
+        fields = render_slab(estimate.sigma_t, geometry, slab, g=estimate.g, bounces=5, photons=SLAB_PHOTONS[0] // 2,
+                             seed=1, lightfields=4)
+        return replace(model.paths.full_illumination(estimate.sigma_t, estimate.g), unit_lightfields=fields.unit_lightfields,
+                       angles=fields.angles)
     return render_bounces(Medium(estimate.sigma_t, estimate.albedo, estimate.g), geometry, bounces=count, lightfields=True)
 
 
@@ -161,7 +168,7 @@ def _channel(single, multiple, variances, samples, geometry, patterns, estimator
     grid = landscape(single, multiple, search, estimate, weights=weights)
     stage("landscape")
     progress(0.9, "rendering the decomposition")
-    bounces = _decomposition(model, estimate, geometry, slab, full.bounces)
+    bounces = _decomposition(full, estimate, geometry, slab, full.bounces)
     stage("decomposition (Eq. 11)")
     candidates = _candidates(full, estimate, grid[0])
     stage("viewer candidates")

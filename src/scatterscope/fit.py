@@ -27,9 +27,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import optimize
 
+from .medium import Medium
+from .phase import henyey_greenstein
 from .separate import footprint_response, separate
 from .transport import render_bounces
-from .transport.slab import render_slab
+from .transport.paths import trace_paths
+from .transport.slab import render_slab, slab_single
 
 __all__ = ["AnalysisError", "Attenuation", "Estimate", "CaptureModel", "SlabCaptureModel", "attenuation", "fit_naive", "fit_corrected",
            "fit_weights", "estimate_blur", "entry_pixels", "landscape", "separated_components"]
@@ -281,55 +284,89 @@ class CaptureModel:
 
 
 class SlabCaptureModel(CaptureModel):
-    """``CaptureModel`` for the finite-height slab (``transport.slab``): one Monte Carlo run tallies every pattern.
+    """``CaptureModel`` for the finite-height slab (``transport.slab``), its images reweighted from kept paths.
 
-    The same seed for every ``(sigma_t, g, blur)`` (common random numbers)
-    keeps the misfit smooth in them. Orders beyond ``TAIL[0]`` are traced
-    with ``TAIL[1]`` of the photons (``render_slab``'s ``tail``).
+    ``anchor(sigma_t, g)`` traces the photons once (``transport.paths``);
+    every pattern image at any ``(sigma_t, g, blur)`` is then those paths
+    reweighted, exactly smooth in all three, so the fit can take small
+    difference steps and the optimiser sees no Monte Carlo jumps. Images
+    asked before an anchor is set anchor there. ``unit_images`` without an
+    anchor traces afresh each time, with the same seed (common random
+    numbers), for searches too wide to reweight (the naive fit's ``g``).
+    Orders beyond ``TAIL[0]`` are traced with ``TAIL[1]`` of the photons
+    (``render_slab``'s ``tail``).
     """
 
     forward_differences = True
-    # a photon that moves to another pixel makes a small jump in the misfit: steps of 4 % in sigma_t
-    # (and 0.04 in g) see the slope above those jumps, where 1 % steps see mostly the jumps
-    difference_step = 0.04
+    difference_step = 1e-3
     TAIL = (6, 0.125)
 
     def __init__(self, geometry, patterns, estimator, bounces, slab, photons=1_000_000, seed=0):
         super().__init__(geometry, patterns, estimator, bounces)
         self.slab, self.photons, self.seed = slab, int(photons), int(seed)
-        self._full = {}
+        self.paths = None
+        self._lit, self._first = {}, {}
 
-    def _render(self, sigma_t, g, blur, keep_batches=False):
-        """One run for every pattern (blurred by ``blur``) and, last, the full illumination."""
-        lit = [replace(p, blur=max(blur, 0.0)) for p in self.patterns]
+    def anchor(self, sigma_t, g):
+        """Trace the photons at ``(sigma_t, g)`` (1/px); later images are reweighted from them."""
+        self.paths = trace_paths(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, photons=self.photons,
+                                 seed=self.seed, tail=self.TAIL)
         self.renders += 1
-        return render_slab(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, pattern=lit + [None],
-                           photons=self.photons, seed=self.seed, tail=self.TAIL, keep_batches=keep_batches)
+        self._lit.clear()
+        self._cache.clear()
 
-    def _run(self, sigma_t, g, blur):
-        return np.stack([self.geometry.embed(r.unit_images) for r in self._render(sigma_t, g, blur)])
+    def near(self, sigma_t, g, tol=0.02):
+        """Whether the paths are anchored within ``tol`` of ``(sigma_t, g)`` (relative in ``sigma_t``)."""
+        return (self.paths is not None and abs(math.log(sigma_t / self.paths.sigma_t)) < tol
+                and abs(g - self.paths.g) < tol)
+
+    def _lit_patterns(self, blur):
+        return [replace(p, blur=max(blur, 0.0)) for p in self.patterns] + [None]
+
+    def _images(self, sigma_t, g, blur, per_batch=False):
+        """Every pattern's and, last, the full illumination's unit bounce images, camera frame."""
+        if self.paths is None:
+            self.anchor(sigma_t, g)
+        key = float(blur)
+        if key not in self._lit:
+            if len(self._lit) > 2:
+                self._lit.clear()
+            self._lit[key] = self.paths.lit(self._lit_patterns(blur))
+        images = self.paths.unit_images(sigma_t, g, self._lit_patterns(blur), per_batch, lit=self._lit[key],
+                                        single=self._single(sigma_t, g, blur))
+        return self.geometry.embed(images)
+
+    def _single(self, sigma_t, g, blur):
+        """The closed-form ``I_1`` of every pattern at ``sigma_s = 1``, kept per ``(sigma_t, blur)``: ``g`` only scales it."""
+        key = (float(sigma_t), float(blur))
+        if key not in self._first:
+            if len(self._first) > 12:
+                self._first.clear()
+            self._first[key] = np.stack([slab_single(Medium(sigma_t, 1.0, 0.0), self.geometry, self.slab, pattern=p)
+                                         for p in self._lit_patterns(blur)]) / sigma_t
+        return self._first[key] * float(henyey_greenstein(0.0, g) / henyey_greenstein(0.0, 0.0))
 
     def unit_images(self, sigma_t, g, pattern=None):
-        key = (float(sigma_t), float(g))
-        if key not in self._full:
-            if len(self._full) > 12:
-                self._full.clear()
-            self._full[key] = self._run(sigma_t, g, 0.0)[-1]
-        return self._full[key]
+        if pattern is not None:
+            raise ValueError("the slab model renders one pattern only through pattern_images")
+        if self.paths is not None:
+            return self._images(sigma_t, g, 0.0)[-1]
+        self.renders += 1
+        b = render_slab(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, photons=self.photons,
+                        seed=self.seed, tail=self.TAIL)
+        return self.geometry.embed(b.unit_images)
 
     def pattern_images(self, sigma_t, g, blur):
         key = (float(sigma_t), float(g), float(blur))
         if key not in self._cache:
             if len(self._cache) > 12:
                 self._cache.clear()
-            images = self._run(sigma_t, g, blur)
-            self._cache[key], self._full[key[:2]] = images[:-1], images[-1]
+            self._cache[key] = self._images(sigma_t, g, blur)[:-1]
         return self._cache[key]
 
     def batch_pattern_images(self, sigma_t, g, blur):
         """``(B, N, K, rows, cols)``: the pattern images of each Monte Carlo batch (the same paths as ``pattern_images``)."""
-        runs = self._render(sigma_t, g, blur, keep_batches=True)[:-1]
-        return np.stack([self.geometry.embed(r.batch_images) for r in runs], axis=1)
+        return self._images(sigma_t, g, blur, per_batch=True)[:, :-1]
 
 
 def _model_noise(objective, theta, jac):
@@ -383,19 +420,6 @@ class _Objective:
     def at(self, sigma_t, g, sigma_s, blur):
         return _scaled_residual(self.model.separated(sigma_t, g, sigma_s, blur), self.data, self.weights)
 
-    def best_sigma_s(self, sigma_t, g):
-        """``sigma_s <= sigma_t`` minimising the misfit: a weighting only, no rendering (Sec. 5.3)."""
-        result = optimize.minimize_scalar(lambda s: float(np.sum(self.at(sigma_t, g, s, self.blur)[1] ** 2)),
-                                          bounds=(1e-6 * sigma_t, sigma_t), method="bounded",
-                                          options={"xatol": 1e-6 * sigma_t})
-        return float(result.x), float(result.fun)
-
-    def __call__(self, x):
-        """``x = (log sigma_t, g)``, or ``(log sigma_t, g, blur)`` when the blur is searched too."""
-        if len(x) == 3:
-            self.blur = float(x[2])
-        return self.best_sigma_s(math.exp(x[0]), x[1])[1]
-
     def theta_residual(self, theta):
         sigma_t, sigma_s, g, c, blur = theta
         return _residual(self.model.separated(sigma_t, g, sigma_s, blur), self.data, self.weights, c)
@@ -405,9 +429,9 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
                   progress=None, weights=None):
     """Fit the modelled separation to the measured ``(I1, IM)``.
 
-    A Nelder-Mead search over ``(log sigma_t, g)`` (``sigma_s`` and ``c``
+    A Levenberg-Marquardt search over ``(log sigma_t, albedo, g)`` (``c``
     optimal inside, the projector blur held at ``blur``) on the cheaper
-    ``search`` model, then on the full model Gauss-Newton steps of all five
+    ``search`` model (``_search``), then on the full model Gauss-Newton steps of all five
     parameters ``(sigma_t, sigma_s, g, c, blur)``, whose Jacobian also gives
     the intervals: the residual's scatter, plus, for a Monte Carlo model, its
     own noise (``_model_noise``).
@@ -434,21 +458,13 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     -------
     Estimate
     """
-    coarse = _Objective(search or model, single, multiple, blur, weights)
-    x0 = [math.log(start.sigma_t), float(np.clip(start.g, -0.9, 0.9))] + ([blur] if search_blur else [])
-    simplex = [x0] + [list(np.add(x0, step)) for step in np.eye(len(x0)) * [0.1, 0.1 if x0[1] < 0.8 else -0.1, 0.3][:len(x0)]]
-    f0 = coarse(x0)
-    bounds = [(None, None), (-0.95, 0.95), (0.0, None)][:len(x0)]
-    result = optimize.minimize(coarse, x0, method="Nelder-Mead", bounds=bounds,
-                               options={"initial_simplex": simplex, "xatol": 2e-3, "fatol": 1e-4 * f0,
-                                        "maxfev": 60 * (len(x0) - 1)})
-    if search_blur:
-        blur = float(result.x[2])
+    search = search or model
+    sigma_t, sigma_s, g, blur = _search(_Objective(search, single, multiple, blur, weights), start, search_blur)
+    if hasattr(model, "anchor") and model is not search:
+        model.anchor(sigma_t, g)
     if progress:
         progress(0.8, "refining at full resolution")
-    sigma_t, g = math.exp(result.x[0]), float(result.x[1])
     fine = _Objective(model, single, multiple, blur, weights)
-    sigma_s = min(fine.best_sigma_s(sigma_t, g)[0], sigma_t)
     theta = np.array([sigma_t, sigma_s, g, fine.at(sigma_t, g, sigma_s, blur)[0], blur])
     theta, jac, res = _gauss_newton(fine, theta, fit_blur)
     cov = np.full((5, 5), np.nan)
@@ -457,6 +473,40 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     if noise is not None:
         cov[:jac.shape[1], :jac.shape[1]] += noise
     return Estimate(*(float(v) for v in theta[:4]), _relative_rms(res, fine), model.bounces, float(theta[4]), cov)
+
+
+def _search(coarse, start, search_blur, moves=3):
+    """Levenberg-Marquardt over ``(log sigma_t, albedo, g[, blur])``, ``c`` optimal inside: ``(sigma_t, sigma_s, g, blur)``.
+
+    A model of reweighted paths (with ``anchor``) is re-anchored where it
+    ends until it ends ``near`` its anchor (at most ``moves`` times): the
+    reweighting's noise grows with the distance from the anchor.
+    """
+    x = np.array([math.log(start.sigma_t), min(max(start.albedo, 1e-3), 1.0), float(np.clip(start.g, -0.9, 0.9)),
+                  coarse.blur])
+    anchored = hasattr(coarse.model, "anchor")
+    for _ in range(moves if anchored else 1):
+        if anchored and not coarse.model.near(math.exp(x[0]), x[2]):
+            coarse.model.anchor(math.exp(x[0]), x[2])
+        x = _levenberg_marquardt(coarse, x, search_blur)
+        if not anchored or coarse.model.near(math.exp(x[0]), x[2]):
+            break
+    return math.exp(x[0]), math.exp(x[0]) * float(x[1]), float(x[2]), float(x[3])
+
+
+def _levenberg_marquardt(objective, x, fit_blur):
+    """``x = (log sigma_t, albedo, g, blur)`` minimising the objective's residual (``blur`` held unless ``fit_blur``)."""
+    free = 4 if fit_blur else 3
+    top = max(objective.model.patterns[0].width, x[3] + 1e-6)
+
+    def residual(v):
+        sigma_t = math.exp(v[0])
+        return objective.at(sigma_t, v[2], v[1] * sigma_t, v[3] if fit_blur else x[3])[1]
+
+    result = optimize.least_squares(residual, x[:free], bounds=([-np.inf, 1e-6, -0.95, 0.0][:free], [np.inf, 1.0, 0.95, top][:free]),
+                                    diff_step=1e-4, x_scale=[0.01, 0.01, 0.01, 0.1][:free], xtol=1e-5, ftol=1e-7,
+                                    max_nfev=60)
+    return np.concatenate([result.x, x[free:]])
 
 
 def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):

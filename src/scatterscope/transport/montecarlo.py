@@ -61,6 +61,8 @@ def _irradiance(u, code, width, shift, blur):
     total = 0.0
     for m in range(-reach, reach + 1):
         a = phase - 2.0 * width * m
+        if z * a < -6.0 or z * (a - width) > 6.0:
+            continue  # both erf are +-1 in double precision: the term is exactly 0
         total += 0.5 * (math.erf(z * a) - math.erf(z * (a - width)))
     return total
 

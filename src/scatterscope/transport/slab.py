@@ -193,7 +193,7 @@ def _fresnel(mu, index):
 
 @njit(cache=True)
 def _fly(px, py, pz, dx, dy, dz, w, nx, ny, h, sigma_t, index, state):
-    """One flight to the next collision; the weight is 0 where the photon is gone.
+    """One flight to the next collision: position, ``dz``, weight (0 where the photon is gone) and the length flown.
 
     Index-matched (``index == 1``): a collision forced before the walls, the
     weight taking its probability. With a refractive surface a flight that
@@ -201,23 +201,25 @@ def _fly(px, py, pz, dx, dy, dz, w, nx, ny, h, sigma_t, index, state):
     weight kept) or reaches the surface and is reflected, the weight taking
     the Fresnel reflectance (1 under total internal reflection), and flies on.
     """
+    flown = 0.0
     while True:
         reach = _exit(px, py, pz, dx, dy, dz, nx, ny, h)
         hit = -math.expm1(-sigma_t * reach)
         if hit <= 0.0:
-            return px, py, pz, dz, 0.0
+            return px, py, pz, dz, 0.0, flown
         if index == 1.0 or dz <= 0.0 or (h - pz) > dz * reach * (1.0 + 1e-12):
             w *= hit  # forced collision before the walls
             t = -math.log1p(-_uniform(state) * hit) / sigma_t
-            return px + t * dx, py + t * dy, pz + t * dz, dz, w
+            return px + t * dx, py + t * dy, pz + t * dz, dz, w, flown + t
         xi = _uniform(state)
         if xi < hit:
             t = -math.log1p(-xi) / sigma_t
-            return px + t * dx, py + t * dy, pz + t * dz, dz, w
+            return px + t * dx, py + t * dy, pz + t * dz, dz, w, flown + t
         w *= _fresnel(dz, index)
         if w <= 0.0:
-            return px, py, pz, dz, 0.0
+            return px, py, pz, dz, 0.0, flown
         px, py, pz, dz = px + reach * dx, py + reach * dy, h, -dz
+        flown += reach
 
 
 @njit(parallel=True, cache=True)
@@ -245,7 +247,7 @@ def _trace(out, fields, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g
             pz = band[0] + (band[1] - band[0]) * _uniform(state)
             dx, dy, dz = wx, wy, 0.0
             for k in range(bounces):
-                px, py, pz, dz, w = _fly(px, py, pz, dx, dy, dz, w, nx, ny, h, sigma_t, index, state)
+                px, py, pz, dz, w, _ = _fly(px, py, pz, dx, dy, dz, w, nx, ny, h, sigma_t, index, state)
                 if w <= 0.0:
                     break
                 ix, iy = int(px), int(py)

@@ -1,0 +1,60 @@
+"""Kept slab paths, reweighted: equal to ``render_slab`` at the anchor, unbiased away from it, smooth."""
+
+import numpy as np
+import pytest
+
+from scatterscope import Geometry, Pattern
+from scatterscope.transport.paths import trace_paths
+from scatterscope.transport.slab import Slab, render_slab
+
+GEO = Geometry((0, 0, 40, 30), ((0.0, 5.0), (0.0, 25.0)), 0.0)
+SLAB = Slab(8.0, (3.0, 5.0))
+PATTERNS = [Pattern(4.0, 0.0, blur=0.3), Pattern(4.0, 2.0), None]
+
+
+@pytest.mark.parametrize("index", [1.0, 1.33])
+def test_reweighting_at_the_anchor_is_render_slab(index):
+    # The same streams and draws: the tallies agree to the float32 rounding of the kept contributions.
+    slab = Slab(8.0, (3.0, 5.0), index)
+    direct = render_slab(0.25, GEO, slab, g=0.4, bounces=9, pattern=PATTERNS, photons=40_000, tail=(4, 0.25))
+    paths = trace_paths(0.25, GEO, slab, g=0.4, bounces=9, photons=40_000, tail=(4, 0.25))
+    images = paths.unit_images(0.25, 0.4, PATTERNS)
+    for q, d in enumerate(direct):
+        np.testing.assert_allclose(images[q], d.unit_images, rtol=1e-5, atol=1e-7 * d.unit_images.max())
+    batches = paths.unit_images(0.25, 0.4, PATTERNS, per_batch=True)
+    np.testing.assert_allclose(batches.mean(axis=0), images, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("sigma_t, g", [(0.28, 0.4), (0.25, 0.55), (0.23, 0.25)])
+def test_reweighting_is_unbiased_away_from_the_anchor(sigma_t, g):
+    # Each order's total light, reweighted from (0.25, 0.4), against an independent run at (sigma_t, g):
+    # within 4 standard errors of the two combined (batch spreads), orders 2-6.
+    paths = trace_paths(0.25, GEO, SLAB, g=0.4, bounces=6, photons=400_000, seed=3)
+    moved = paths.unit_images(sigma_t, g, [None], per_batch=True)[:, 0].sum(axis=(2, 3))
+    direct = render_slab(sigma_t, GEO, SLAB, g=g, bounces=6, photons=400_000, seed=11)
+    total = direct.unit_images.sum(axis=(1, 2))
+    spread = direct.unit_stderr**2
+    error = np.sqrt(moved.var(axis=0, ddof=1) / len(moved) + np.array([np.sum(s) for s in spread]))
+    z = (moved.mean(axis=0) - total)[1:] / error[1:]
+    assert np.all(np.abs(z) < 4.0), z
+    assert np.all(np.abs(moved.mean(axis=0) / total - 1.0)[1:] < 0.03)
+
+
+def test_reweighted_images_are_smooth_in_the_parameters():
+    # The paths never move, so difference quotients converge (error linear in the step) as it shrinks,
+    # in sigma_t and in g; this is what lets the fit take steps of 1e-3.
+    paths = trace_paths(0.25, GEO, SLAB, g=0.4, bounces=4, photons=20_000)
+    pixel = paths.unit_images(0.25, 0.4, [None])[0, 1:, 12, 10]
+    for axis in range(2):
+        quotients = []
+        for h in (1e-4, 1e-6):
+            step = (0.25 + h * (axis == 0), 0.4 + h * (axis == 1))
+            quotients.append((paths.unit_images(*step, [None])[0, 1:, 12, 10] - pixel) / h)
+        np.testing.assert_allclose(quotients[0], quotients[1], rtol=5e-3)
+
+
+def test_full_illumination_carries_the_batch_noise():
+    paths = trace_paths(0.25, GEO, SLAB, g=0.4, bounces=5, photons=40_000)
+    b = paths.full_illumination(0.26, 0.45)
+    assert b.unit_stderr[0].max() == 0.0 and np.all(b.unit_stderr[1:].sum(axis=(1, 2)) > 0)
+    np.testing.assert_allclose(b.unit_images, paths.unit_images(0.26, 0.45, [None])[0], rtol=1e-12)
