@@ -58,3 +58,36 @@ def test_full_illumination_carries_the_batch_noise():
     b = paths.full_illumination(0.26, 0.45)
     assert b.unit_stderr[0].max() == 0.0 and np.all(b.unit_stderr[1:].sum(axis=(1, 2)) > 0)
     np.testing.assert_allclose(b.unit_images, paths.unit_images(0.26, 0.45, [None])[0], rtol=1e-12)
+
+
+@pytest.mark.parametrize("block", [1, 4])
+def test_the_fits_exact_jacobian_matches_differences(block):
+    # fit._slope_jacobian (the paths' exact slopes through the linear separation) against central
+    # differences of the same reweighted model, every column, blur included, per pixel and in blocks.
+    from scatterscope.fit import SlabCaptureModel, _Objective, _slope_jacobian
+    patterns = [Pattern(4.0, float(k)) for k in range(8)]
+    model = SlabCaptureModel(GEO, patterns, "fit", 6, SLAB, photons=20_000)
+    single, multiple = model.separated(0.25, 0.3, 0.2, 0.4)
+    theta = np.array([0.26, 0.19, 0.35, 1.1, 0.3])
+    objective = _Objective(model, single, multiple, 0.3, block=block)
+    exact, base = _slope_jacobian(objective, theta, True)
+    np.testing.assert_allclose(base, objective.theta_residual(theta), rtol=0, atol=1e-6 * np.abs(base).max())
+    for i, h in enumerate((1e-4, 1e-4, 1e-4, 1e-4, 1e-3)):
+        up, down = theta.copy(), theta.copy()
+        up[i] += h
+        down[i] -= h
+        column = (objective.theta_residual(up) - objective.theta_residual(down)) / (2 * h)
+        assert np.linalg.norm(exact[:, i] - column) < 1e-3 * np.linalg.norm(column), i  # measured 4e-13 to 1.4e-4
+
+
+def test_block_means_skip_masked_pixels_and_keep_partial_blocks():
+    from scatterscope.fit import _Blocks
+    weight = np.ones((5, 6))
+    weight[0, 0] = 0.0
+    blocks = _Blocks(weight, 4)
+    image = np.arange(30.0).reshape(5, 6)
+    means = blocks.mean(image)
+    assert blocks.count.tolist() == [15, 8, 4, 2]
+    assert means[0] == pytest.approx((image[:4, :4].sum() - image[0, 0]) / 15)
+    assert means[3] == pytest.approx(image[4, 4:].mean())
+    assert blocks.mean(np.ones((5, 6)), power=2)[1] == pytest.approx(1 / 8)  # variance of a mean of 8

@@ -97,6 +97,9 @@ class Result:
     model: str = "plane"
 
 
+# the corrected fit compares means over blocks of this many px a side (fit._Objective): a render's or a
+# camera's noise is heavy-tailed in the dim pixels, and per-pixel weights then favour the low ones
+FIT_BLOCK = 4
 SLAB_PHOTONS = (2_000_000, 200_000)  # the slab's final and search models (their Monte Carlo noise: docs/analysis.md)
 
 
@@ -157,15 +160,16 @@ def _channel(single, multiple, variances, samples, geometry, patterns, estimator
     naive = fit_naive(single, multiple, att.sigma_t, search if model == "slab" else full, weights)
     stage("naive fit (Eq. 10)")
     progress(0.2, "fitting the modelled separation")
+    blocks = dict(weights=weights, variances=variances, block=FIT_BLOCK)
     estimate = fit_corrected(single, multiple, full, naive, blur=blur, fit_blur=fit_blur, search_blur=search_blur,
-                             search=search, progress=progress, weights=weights)
+                             search=search, progress=progress, **blocks)
     if estimate.sigma_s >= 0.999 * estimate.sigma_t:
         diagnostics.append(f"sigma_s reached its bound sigma_t (albedo {estimate.albedo:.4f}): the fit wants a medium that absorbs nothing")
     if abs(estimate.g) >= 0.949:
         diagnostics.append(f"g reached its bound ({estimate.g:.3f})")
     stage("corrected fit")
     progress(0.85, "mapping the fit landscape")
-    grid = landscape(single, multiple, search, estimate, weights=weights)
+    grid = landscape(single, multiple, search, estimate, **blocks)
     stage("landscape")
     progress(0.9, "rendering the decomposition")
     bounces = _decomposition(full, estimate, geometry, slab, full.bounces)
@@ -177,7 +181,7 @@ def _channel(single, multiple, variances, samples, geometry, patterns, estimator
         progress(0.95, "the plane model's fit, for comparison")
         plane = _models("plane", att, geometry, patterns, estimator, None)[1]  # at the search resolution
         compared["plane"] = fit_corrected(single, multiple, plane, estimate, blur=estimate.blur, fit_blur=False,
-                                          weights=weights)
+                                          **blocks)
         stage("plane model, for comparison")
     return ChannelResult(estimate, naive, att, single, multiple, bounces, diagnostics, grid, candidates, compared,
                          weights)

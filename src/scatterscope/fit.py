@@ -27,12 +27,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import optimize
 
-from .medium import Medium
-from .phase import henyey_greenstein
 from .separate import footprint_response, separate
 from .transport import render_bounces
 from .transport.paths import trace_paths
-from .transport.slab import render_slab, slab_single
+from .transport.slab import render_slab
 
 __all__ = ["AnalysisError", "Attenuation", "Estimate", "CaptureModel", "SlabCaptureModel", "attenuation", "fit_naive", "fit_corrected",
            "fit_weights", "estimate_blur", "entry_pixels", "landscape", "separated_components"]
@@ -299,20 +297,21 @@ class SlabCaptureModel(CaptureModel):
 
     forward_differences = True
     difference_step = 1e-3
+    # the search (on few photons) fits the blur and the final steps hold it: a new blur is a new
+    # irradiance for every photon, the dearest part of a step
+    search_blur = True
     TAIL = (6, 0.125)
 
     def __init__(self, geometry, patterns, estimator, bounces, slab, photons=1_000_000, seed=0):
         super().__init__(geometry, patterns, estimator, bounces)
         self.slab, self.photons, self.seed = slab, int(photons), int(seed)
         self.paths = None
-        self._lit, self._first = {}, {}
 
     def anchor(self, sigma_t, g):
         """Trace the photons at ``(sigma_t, g)`` (1/px); later images are reweighted from them."""
         self.paths = trace_paths(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, photons=self.photons,
                                  seed=self.seed, tail=self.TAIL)
         self.renders += 1
-        self._lit.clear()
         self._cache.clear()
 
     def near(self, sigma_t, g, tol=0.02):
@@ -323,28 +322,11 @@ class SlabCaptureModel(CaptureModel):
     def _lit_patterns(self, blur):
         return [replace(p, blur=max(blur, 0.0)) for p in self.patterns] + [None]
 
-    def _images(self, sigma_t, g, blur, per_batch=False):
-        """Every pattern's and, last, the full illumination's unit bounce images, camera frame."""
+    def _images(self, sigma_t, g, blur, per_batch=False, slopes=False):
+        """Every pattern's and, last, the full illumination's unit bounce images, camera frame (``SlabPaths.unit_images``)."""
         if self.paths is None:
             self.anchor(sigma_t, g)
-        key = float(blur)
-        if key not in self._lit:
-            if len(self._lit) > 2:
-                self._lit.clear()
-            self._lit[key] = self.paths.lit(self._lit_patterns(blur))
-        images = self.paths.unit_images(sigma_t, g, self._lit_patterns(blur), per_batch, lit=self._lit[key],
-                                        single=self._single(sigma_t, g, blur))
-        return self.geometry.embed(images)
-
-    def _single(self, sigma_t, g, blur):
-        """The closed-form ``I_1`` of every pattern at ``sigma_s = 1``, kept per ``(sigma_t, blur)``: ``g`` only scales it."""
-        key = (float(sigma_t), float(blur))
-        if key not in self._first:
-            if len(self._first) > 12:
-                self._first.clear()
-            self._first[key] = np.stack([slab_single(Medium(sigma_t, 1.0, 0.0), self.geometry, self.slab, pattern=p)
-                                         for p in self._lit_patterns(blur)]) / sigma_t
-        return self._first[key] * float(henyey_greenstein(0.0, g) / henyey_greenstein(0.0, 0.0))
+        return self.geometry.embed(self.paths.unit_images(sigma_t, g, self._lit_patterns(blur), per_batch, slopes))
 
     def unit_images(self, sigma_t, g, pattern=None):
         if pattern is not None:
@@ -363,6 +345,10 @@ class SlabCaptureModel(CaptureModel):
                 self._cache.clear()
             self._cache[key] = self._images(sigma_t, g, blur)[:-1]
         return self._cache[key]
+
+    def pattern_slopes(self, sigma_t, g, blur):
+        """``(4, N, K, rows, cols)``: ``pattern_images`` and their derivatives in ``sigma_t``, ``g`` and ``blur``."""
+        return self._images(sigma_t, g, blur, slopes=True)[:, :-1]
 
     def batch_pattern_images(self, sigma_t, g, blur):
         """``(B, N, K, rows, cols)``: the pattern images of each Monte Carlo batch (the same paths as ``pattern_images``)."""
@@ -390,7 +376,7 @@ def _model_noise(objective, theta, jac):
     for b in range(n):
         images = np.tensordot((total - batches[b]) / (n - 1), weights, axes=([1], [0]))
         sep = separate((im[..., None] for im in images), model.patterns, model.geometry, estimator=model.estimator)
-        res = _residual((sep.single[..., 0], sep.multiple[..., 0]), objective.data, objective.weights, c)
+        res = _residual(objective.reduce((sep.single[..., 0], sep.multiple[..., 0])), objective.data, objective.weights, c)
         steps.append(np.linalg.lstsq(jac, -res, rcond=None)[0])
     steps = np.array(steps)
     spread = steps - steps.mean(axis=0)
@@ -409,24 +395,66 @@ def _residual(models, data, weights, c):
     return np.concatenate([(np.sqrt(w) * (c * m - np.nan_to_num(d))).ravel() for m, d, w in zip(models, data, weights)])
 
 
-class _Objective:
-    """The weighted misfit of the modelled separation, ``c`` always at its best."""
+class _Blocks:
+    """Means over ``size`` x ``size`` blocks of the pixels where ``weight > 0``, a block per label (partial at the edges)."""
 
-    def __init__(self, model, single, multiple, blur, weights=None):
+    def __init__(self, weight, size):
+        rows, cols = np.indices(weight.shape)
+        labels = (rows // size) * (-(-weight.shape[1] // size)) + cols // size
+        self.labels = np.where(weight > 0, labels, -1).ravel()
+        self.used = self.labels >= 0
+        self.count = np.bincount(self.labels[self.used], minlength=labels.max() + 1)
+
+    def mean(self, image, power=1):
+        """Block means of ``image`` (``power=2``: the variance of a block mean of independent pixels)."""
+        total = np.bincount(self.labels[self.used], np.nan_to_num(np.ravel(image)[self.used]),
+                            minlength=self.count.size)
+        return total / np.maximum(self.count, 1) ** power
+
+
+class _Objective:
+    """The weighted misfit of the modelled separation, ``c`` always at its best.
+
+    With ``block > 1`` model and data are compared as means over blocks of
+    ``block`` x ``block`` px, weighted by ``fit_weights`` of the block means
+    and their variances (``variances``, the separation's per pixel): a
+    render's per-pixel noise can be heavy-tailed (zeros and fireflies where
+    few samples land), and weights estimated from single pixels then favour
+    the low ones; a block mean has ``1 / block`` of the relative noise.
+    """
+
+    def __init__(self, model, single, multiple, blur, weights=None, variances=(None, None), block=1):
         self.model, self.blur = model, blur
+        self.weights = weights or (fit_weights(single, variances[0]), fit_weights(multiple, variances[1]))
+        self.blocks = None
+        if block > 1:
+            self.blocks = [_Blocks(w, int(block)) for w in self.weights]
+            binned = [b.mean(d) for b, d in zip(self.blocks, (single, multiple))]
+            spread = [None if v is None else b.mean(v, power=2) for b, v in zip(self.blocks, variances)]
+            self.weights = tuple(np.where(b.count > 0, fit_weights(d, v), 0.0) for b, d, v in zip(self.blocks, binned, spread))
+            single, multiple = binned
         self.data = (single, multiple)
-        self.weights = weights or (fit_weights(single), fit_weights(multiple))
+
+    def reduce(self, images):
+        """The modelled ``(I1, IM)`` (or slopes of them, a trailing axis) as the data are compared."""
+        if self.blocks is None:
+            return images
+        return [np.stack([b.mean(im[..., j]) for j in range(im.shape[-1])], axis=-1) if im.ndim == 3 else b.mean(im)
+                for b, im in zip(self.blocks, images)]
+
+    def modelled(self, sigma_t, g, sigma_s, blur):
+        return self.reduce(self.model.separated(sigma_t, g, sigma_s, blur))
 
     def at(self, sigma_t, g, sigma_s, blur):
-        return _scaled_residual(self.model.separated(sigma_t, g, sigma_s, blur), self.data, self.weights)
+        return _scaled_residual(self.modelled(sigma_t, g, sigma_s, blur), self.data, self.weights)
 
     def theta_residual(self, theta):
         sigma_t, sigma_s, g, c, blur = theta
-        return _residual(self.model.separated(sigma_t, g, sigma_s, blur), self.data, self.weights, c)
+        return _residual(self.modelled(sigma_t, g, sigma_s, blur), self.data, self.weights, c)
 
 
 def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, search_blur=False, search=None,
-                  progress=None, weights=None):
+                  progress=None, weights=None, variances=(None, None), block=1):
     """Fit the modelled separation to the measured ``(I1, IM)``.
 
     A Levenberg-Marquardt search over ``(log sigma_t, albedo, g)`` (``c``
@@ -447,26 +475,33 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     blur : float
         First guess of the projector's blur, px (``estimate_blur``).
     fit_blur : bool
-        Whether the Gauss-Newton steps may change the blur (not when it is known).
+        Whether the blur may change (not when it is known): in the Gauss-Newton
+        steps, or in the search for a model that says ``search_blur`` (the slab).
     search_blur : bool
         Search the blur too (when ``estimate_blur`` could not tell it).
     search : CaptureModel, optional
     weights : (ndarray, ndarray), optional
-        Of ``single`` and ``multiple``; ``fit_weights`` of each by default.
+        Of ``single`` and ``multiple``; ``fit_weights`` of each (with ``variances``) by default.
+    variances : (ndarray or None, ndarray or None)
+        The separation's noise variance of ``single`` and ``multiple`` (``Separation.single_var``).
+    block : int
+        Compare block means of ``block`` x ``block`` px (``_Objective``), for heavy-tailed noise.
 
     Returns
     -------
     Estimate
     """
+    objective = dict(weights=weights, variances=variances, block=block)
     search = search or model
-    sigma_t, sigma_s, g, blur = _search(_Objective(search, single, multiple, blur, weights), start, search_blur)
+    free_blur = search_blur or (fit_blur and getattr(model, "search_blur", False))
+    sigma_t, sigma_s, g, blur = _search(_Objective(search, single, multiple, blur, **objective), start, free_blur)
     if hasattr(model, "anchor") and model is not search:
         model.anchor(sigma_t, g)
     if progress:
         progress(0.8, "refining at full resolution")
-    fine = _Objective(model, single, multiple, blur, weights)
+    fine = _Objective(model, single, multiple, blur, **objective)
     theta = np.array([sigma_t, sigma_s, g, fine.at(sigma_t, g, sigma_s, blur)[0], blur])
-    theta, jac, res = _gauss_newton(fine, theta, fit_blur)
+    theta, jac, res = _gauss_newton(fine, theta, fit_blur, hold_blur=getattr(model, "search_blur", False))
     cov = np.full((5, 5), np.nan)
     cov[:jac.shape[1], :jac.shape[1]] = _covariance(jac, res, jac.shape[1])
     noise = _model_noise(fine, theta, jac)
@@ -509,14 +544,15 @@ def _levenberg_marquardt(objective, x, fit_blur):
     return np.concatenate([result.x, x[free:]])
 
 
-def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
+def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3, hold_blur=False):
     """Gauss-Newton steps from ``theta`` while they lower the misfit by ``rtol``.
 
+    With ``hold_blur`` the steps keep the blur (the Jacobian still has its column, for the intervals).
     Returns the parameters, the Jacobian at the last linearisation point and the residual.
     """
     jac, res = _jacobian(objective, theta, fit_blur)
     for _ in range(steps):
-        step = np.linalg.lstsq(jac, -res, rcond=None)[0]
+        step = np.linalg.lstsq(jac[:, :4] if hold_blur else jac, -res, rcond=None)[0]
         trial = _bounded(theta + np.append(step, [0.0] * (5 - step.size)))
         trial[3] = objective.at(trial[0], trial[2], trial[1], trial[4])[0]
         trial_res = objective.theta_residual(trial)
@@ -529,13 +565,13 @@ def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
     return theta, jac, res
 
 
-def landscape(single, multiple, model, estimate, n_g=9, n_s=21, weights=None):
+def landscape(single, multiple, model, estimate, n_g=9, n_s=21, weights=None, variances=(None, None), block=1):
     """The misfit of Eq. (10), corrected, over ``g`` and ``sigma_s`` around ``estimate`` (``sigma_t``, blur held).
 
     Returns ``(g, sigma_s, misfit)`` with ``misfit`` of shape ``(n_g, n_s)``, each value the weighted misfit
     at the best scale ``c``, relative to its minimum on the grid.
     """
-    objective = _Objective(model, single, multiple, estimate.blur, weights)
+    objective = _Objective(model, single, multiple, estimate.blur, weights, variances, block)
     g = np.clip(estimate.g + np.linspace(-0.15, 0.15, n_g), -0.95, 0.95)
     sigma_s = np.linspace(0.7, min(1.3, estimate.sigma_t / estimate.sigma_s), n_s) * estimate.sigma_s
     misfit = np.array([[float(np.sum(objective.at(estimate.sigma_t, gi, si, estimate.blur)[1] ** 2)) for si in sigma_s]
@@ -578,11 +614,14 @@ def _relative_rms(res, objective):
 def _jacobian(objective, theta, fit_blur=True):
     """Residual and its Jacobian in ``(sigma_t, sigma_s, g, c[, blur])``: ``c`` analytic, the rest by differences.
 
-    Central differences, or forward ones where the model says its renders
+    A model that gives its images' slopes (``pattern_slopes``) has them
+    used instead, when the separation is linear (``_slope_jacobian``). Central differences, or forward ones where the model says its renders
     are dear (``forward_differences``): with common random numbers both
     are smooth, and the forward ones cost half the renders. Steps are
     ``difference_step`` of ``sigma_t`` and the same in ``g`` (the model's; 1 % by default).
     """
+    if hasattr(objective.model, "pattern_slopes") and objective.model.estimator == "fit":
+        return _slope_jacobian(objective, theta, fit_blur)
     base = objective.theta_residual(theta)
     relative = getattr(objective.model, "difference_step", 0.01)
     steps = (relative * theta[0], 0.01 * theta[1], relative, None, 0.05)[:5 if fit_blur else 4]
@@ -590,7 +629,7 @@ def _jacobian(objective, theta, fit_blur=True):
     cols = []
     for i, h in enumerate(steps):
         if h is None:  # c enters linearly
-            models = objective.model.separated(theta[0], theta[2], theta[1], theta[4])
+            models = objective.modelled(theta[0], theta[2], theta[1], theta[4])
             cols.append(np.concatenate([(np.sqrt(w) * m).ravel() for m, w in zip(models, objective.weights)]))
             continue
         up, down = theta.copy(), theta.copy()
@@ -600,6 +639,31 @@ def _jacobian(objective, theta, fit_blur=True):
             continue
         down[i] = max(down[i] - h, 0.0) if i == 4 else down[i] - h
         cols.append((objective.theta_residual(up) - objective.theta_residual(down)) / (up[i] - down[i]))
+    return np.stack(cols, axis=1), base
+
+
+def _slope_jacobian(objective, theta, fit_blur):
+    """``_jacobian`` from the model's exact slopes in ``(sigma_t, g, blur)``, ``sigma_s`` and ``c`` by hand.
+
+    The ``fit`` separation is linear in the images, so the separation of a
+    slope is the slope of the separation: one separation of five channels
+    (the value and its four slopes) gives every column.
+    """
+    sigma_t, sigma_s, g, c, blur = theta
+    model = objective.model
+    slopes = model.pattern_slopes(sigma_t, g, blur)
+    k = np.arange(1, slopes.shape[2] + 1)
+    w, dw = sigma_s**k, k * sigma_s ** (k - 1.0)
+    # channels: the value, d/dsigma_t, d/dsigma_s, d/dg, d/dblur
+    mixed = np.einsum("jnkyx,jk->nyxj", slopes[[0, 1, 0, 2, 3]], np.stack([w, w, dw, w, w]))
+    sep = separate(iter(mixed), model.patterns, model.geometry, estimator=model.estimator)
+    parts = objective.reduce([np.asarray(part, float) for part in (sep.single, sep.multiple)])
+    base = _residual([part[..., 0] for part in parts], objective.data, objective.weights, c)
+
+    def column(j, scale):
+        return np.concatenate([(np.sqrt(wt) * scale * part[..., j]).ravel() for part, wt in zip(parts, objective.weights)])
+
+    cols = [column(1, c), column(2, c), column(3, c), column(0, 1.0)] + ([column(4, c)] if fit_blur else [])
     return np.stack(cols, axis=1), base
 
 

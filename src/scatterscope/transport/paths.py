@@ -21,17 +21,19 @@ Memory: 21 bytes per collision (2e6 photons of 6 orders: 0.25 GB), whatever the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numba import get_num_threads, njit, prange
 
 from ..medium import Medium
+from ..phase import henyey_greenstein
 from .montecarlo import _irradiance, _uniform
 from .slab import SlabBounces, _fly, _fresnel, _hg_cos, _turn, slab_single
 
 __all__ = ["SlabPaths", "trace_paths"]
 
+BLUR_STEP = 1e-3  # px: the difference step of the closed-form I_1 in the blur
 _GONE = -2  # the photon has left: no later collision
 _OUTSIDE = -1  # a collision outside every pixel: not tallied
 
@@ -72,18 +74,29 @@ def _record(pix, contrib, dist, up, scat, u_out, seeds, per_batch, entry, wx, wy
                 dx, dy, dz = _turn(dx, dy, dz, mu, 2.0 * math.pi * _uniform(state))
 
 
+@njit(cache=True)
+def _hg_score(mu, g):
+    """``d log p_g(mu) / dg`` of the HG."""
+    return -2.0 * g / (1.0 - g * g) + 3.0 * (mu - g) / (1.0 + g * g - 2.0 * g * mu)
+
+
 @njit(parallel=True, cache=True)
-def _reweight(out, starts, pix, contrib, dist, up, scat, lit, first, d_sigma, g, g0):
+def _reweight(out, starts, pix, contrib, dist, up, scat, lit, dlit, first, d_sigma, g, g0):
     """Add each collision of order ``>= first`` times its likelihood ratio at ``(sigma_t0 + d_sigma, g)`` to
-    ``out[group, order, pixel, pattern]``; group ``i`` holds photons ``starts[i]:starts[i + 1]``."""
-    bounces, n_patterns = pix.shape[1], out.shape[3]
+    ``out[group, order, pixel, pattern, 0]``; group ``i`` holds photons ``starts[i]:starts[i + 1]``.
+
+    With ``out.shape[4] == 4`` also the slopes, exact for the sums: ``d/dsigma_t`` in ``[..., 1]``
+    (``-D`` times the value), ``d/dg`` in ``[..., 2]`` (the value times the HG scores of the path) and
+    ``d/dblur`` in ``[..., 3]`` (the patterns' slopes ``dlit``).
+    """
+    bounces, n_patterns, slopes = pix.shape[1], out.shape[3], out.shape[4] == 4
     same_g = g == g0
     # p_g(mu) / p_g0(mu) = scale * (b0 / b)^1.5 with b = 1 + g^2 - 2 g mu
     scale = (1.0 - g * g) / (1.0 - g0 * g0)
     for i in prange(out.shape[0]):
         img = out[i]
         for p in range(starts[i], starts[i + 1]):
-            ratio = 1.0
+            ratio, score = 1.0, 0.0
             for k in range(bounces):
                 cell = pix[p, k]
                 if cell == _GONE:
@@ -93,19 +106,54 @@ def _reweight(out, starts, pix, contrib, dist, up, scat, lit, first, d_sigma, g,
                     if not same_g:
                         x = (1.0 + g0 * g0 - 2.0 * g0 * up[p, k]) / (1.0 + g * g - 2.0 * g * up[p, k])
                         e *= scale * x * math.sqrt(x)
-                    for q in range(n_patterns):
-                        img[k, cell, q] += e * lit[p, q]
+                    if slopes:
+                        e_sigma, e_g = -dist[p, k] * e, e * (score + _hg_score(up[p, k], g))
+                        for q in range(n_patterns):
+                            img[k, cell, q, 0] += e * lit[p, q]
+                            img[k, cell, q, 1] += e_sigma * lit[p, q]
+                            img[k, cell, q, 2] += e_g * lit[p, q]
+                            img[k, cell, q, 3] += e * dlit[p, q]
+                    else:
+                        for q in range(n_patterns):
+                            img[k, cell, q, 0] += e * lit[p, q]
                 if not same_g:
                     x = (1.0 + g0 * g0 - 2.0 * g0 * scat[p, k]) / (1.0 + g * g - 2.0 * g * scat[p, k])
                     ratio *= scale * x * math.sqrt(x)
+                if slopes:
+                    score += _hg_score(scat[p, k], g)
+
+
+@njit(cache=True)
+def _irradiance_slope(u, code, width, shift, blur):
+    """``d/dblur`` of ``_irradiance``: 0 unblurred (and for full light)."""
+    if code == 0 or blur == 0.0:
+        return 0.0
+    phase = (u - shift) % (2.0 * width)
+    if code == 2:
+        damp = math.exp(-0.5 * (math.pi * blur / width) ** 2)
+        return -0.5 * damp * (math.pi / width) ** 2 * blur * math.cos(math.pi * phase / width)
+    reach = int(math.ceil(6.0 * blur / (2.0 * width))) + 1
+    z = math.sqrt(0.5) / blur
+    total = 0.0
+    for m in range(-reach, reach + 1):
+        a = phase - 2.0 * width * m
+        b = a - width
+        if z * a < -6.0 or z * b > 6.0:
+            continue  # as in _irradiance; both terms below 1e-15 of the nearest edge's
+        total += a * math.exp(-(z * a) ** 2) - b * math.exp(-(z * b) ** 2)
+    return -total * z / (blur * math.sqrt(math.pi))
 
 
 @njit(parallel=True, cache=True)
-def _lit(out, u, table):
-    """``out[photon, pattern]``: the irradiance each pattern puts on each photon's entry ray."""
+def _lit(out, slope, u, table):
+    """``out[photon, pattern]``: the irradiance each pattern puts on each photon's entry ray; ``slope`` (when
+    not empty) its derivative in the blur."""
     for p in prange(u.shape[0]):
         for q in range(table.shape[0]):
-            out[p, q] = _irradiance(u[p], int(table[q, 0]), table[q, 1], table[q, 2], table[q, 3])
+            code, width, shift, blur = int(table[q, 0]), table[q, 1], table[q, 2], table[q, 3]
+            out[p, q] = _irradiance(u[p], code, width, shift, blur)
+            if slope.shape[0] > 0:
+                slope[p, q] = _irradiance_slope(u[p], code, width, shift, blur)
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,46 +181,69 @@ class SlabPaths:
     bounces: int
     batches: int
     runs: tuple
+    _kept: dict = field(default_factory=dict, repr=False)  # the last patterns' irradiances and I_1
 
     @property
     def photons(self):
         return self.runs[0].per_batch * self.batches
 
-    def lit(self, patterns):
-        """What each of ``patterns`` (``None``: all lit) puts on each photon, per run: ``unit_images``'s ``lit``."""
-        table = np.array([(0.0, 1.0, 0.0, 0.0) if p is None else (float(p.code), p.width, p.shift, p.blur)
-                          for p in patterns])
-        lit = [np.empty((run.u.size, len(table)), dtype=np.float32) for run in self.runs]
-        for run, out in zip(self.runs, lit):
-            _lit(out, run.u, table)
-        return lit
+    def _lit(self, patterns, slopes):
+        """What each pattern puts on each photon, per run (and its slope in the blur), kept for the last patterns."""
+        kept = self._kept.get("lit")
+        if kept is None or kept[0] != tuple(patterns) or (slopes and not kept[1]):
+            table = np.array([(0.0, 1.0, 0.0, 0.0) if p is None else (float(p.code), p.width, p.shift, p.blur)
+                              for p in patterns])
+            lit = []
+            for run in self.runs:
+                out = np.empty((run.u.size, len(table)), np.float32)
+                slope = np.empty((run.u.size if slopes else 0, len(table)), np.float32)
+                _lit(out, slope, run.u, table)
+                lit.append((out, slope))
+            self._kept["lit"] = (tuple(patterns), slopes, lit)
+        return self._kept["lit"][2]
 
-    def unit_images(self, sigma_t, g, patterns, per_batch=False, lit=None, single=None):
-        """Bounce images at ``sigma_s = 1`` for ``(sigma_t, g)``, region-local: ``(N, K, ny, nx)`` for the
-        ``N`` patterns (``None``: all lit), or ``(B, N, K, ny, nx)``, each Monte Carlo batch's, with ``per_batch``.
+    def _single(self, sigma_t, g, patterns, slopes):
+        """The closed-form ``I_1`` at ``sigma_s = 1``, ``(N, ny, nx)``, or ``(4, N, ny, nx)`` with the slopes
+        in ``(sigma_t, g, blur)`` (differences of the closed form in ``sigma_t`` and ``blur``); ``g`` only scales it."""
+        key = (float(sigma_t), tuple(patterns), slopes)
+        if self._kept.get("single", (None,))[0] != key:
+            def closed(s, blur=0.0):
+                return np.stack([slab_single(Medium(s, 1.0, 0.0), self.geometry, self.slab,
+                                             pattern=None if p is None else replace(p, blur=p.blur + blur)) / s
+                                 for p in patterns])
+            value = closed(sigma_t)
+            if slopes:
+                h = 1e-4 * sigma_t
+                value = np.stack([value, (closed(sigma_t + h) - closed(sigma_t - h)) / (2.0 * h), np.zeros_like(value),
+                                  (closed(sigma_t, BLUR_STEP) - value) / BLUR_STEP])
+            self._kept["single"] = (key, value)
+        value = self._kept["single"][1] * float(henyey_greenstein(0.0, g) / henyey_greenstein(0.0, 0.0))
+        if slopes:
+            value[2] = value[0] * _hg_score(0.0, g)  # I_1 goes as p_g(pi/2)
+        return value
 
-        ``I_1`` is the closed form (``slab_single``), as in ``render_slab``. ``lit``
-        (``self.lit(patterns)``) and ``single`` (``I_1`` at ``sigma_s = 1``, ``(N, ny, nx)``)
-        may be passed to spare their computation.
+    def unit_images(self, sigma_t, g, patterns, per_batch=False, slopes=False):
+        """Bounce images at ``sigma_s = 1`` for ``(sigma_t, g)`` (1/px), region-local: ``(N, K, ny, nx)`` for
+        the ``N`` patterns (``None``: all lit); ``(B, N, K, ny, nx)``, each Monte Carlo batch's, with
+        ``per_batch``; ``(4, N, K, ny, nx)`` with ``slopes``: the images and their derivatives in
+        ``sigma_t``, ``g`` and every pattern's blur (px), exact for these paths (not per batch).
+
+        ``I_1`` is the closed form (``slab_single``), as in ``render_slab``.
         """
-        lit = self.lit(patterns) if lit is None else lit
-        geometry = self.geometry
+        geometry, columns = self.geometry, 4 if slopes else 1
         groups = self.batches if per_batch else min(self.batches, get_num_threads())
-        out = np.zeros((groups, self.bounces, geometry.ny * geometry.nx, len(patterns)))
-        for run, weights in zip(self.runs, lit):
+        out = np.zeros((groups, self.bounces, geometry.ny * geometry.nx, len(patterns), columns))
+        for run, (lit, slope) in zip(self.runs, self._lit(patterns, slopes)):
             starts = np.linspace(0, self.batches, groups + 1).astype(np.int64) * run.per_batch
-            _reweight(out, starts, run.pix, run.contrib, run.dist, run.up, run.scat, weights, run.first,
+            _reweight(out, starts, run.pix, run.contrib, run.dist, run.up, run.scat, lit, slope, run.first,
                       float(sigma_t) - self.sigma_t, float(g), self.g)
         # the contributions are at albedo 1 of the anchor: order k at sigma_s = sigma_t0, hence sigma_t0^-k
-        out *= (self.sigma_t ** -np.arange(1.0, self.bounces + 1))[:, None, None]
-        out = np.moveaxis(out, 3, 1).reshape(groups, len(patterns), self.bounces, geometry.ny, geometry.nx)
-        if not per_batch:
-            out = out.sum(axis=0) / self.batches
-        if single is None:
-            single = [slab_single(Medium(sigma_t, 1.0, g), geometry, self.slab, pattern=p) / sigma_t for p in patterns]
-        out[..., 0, :, :] = single
-        return out
-
+        out *= (self.sigma_t ** -np.arange(1.0, self.bounces + 1))[:, None, None, None]
+        out = np.moveaxis(out, (4, 3), (1, 2)).reshape(groups, columns, len(patterns), self.bounces, geometry.ny,
+                                                       geometry.nx)
+        out = out[:, 0] if per_batch else out.sum(axis=0) / self.batches
+        out[..., 0, :, :] = self._single(sigma_t, g, patterns, slopes and not per_batch)
+        return out if per_batch or slopes else out[0]
 
     def full_illumination(self, sigma_t, g):
         """``SlabBounces`` under full illumination at ``(sigma_t, g)``, their noise from the batches' spread."""
