@@ -534,11 +534,27 @@ def _levenberg_marquardt(objective, x, fit_blur):
     free = 4 if fit_blur else 3
     top = max(objective.model.patterns[0].width, x[3] + 1e-6)
 
-    def residual(v):
+    def theta(v):
         sigma_t = math.exp(v[0])
-        return objective.at(sigma_t, v[2], v[1] * sigma_t, v[3] if fit_blur else x[3])[1]
+        return sigma_t, v[1] * sigma_t, v[2], v[3] if fit_blur else x[3]
 
-    result = optimize.least_squares(residual, x[:free], bounds=([-np.inf, 1e-6, -0.95, 0.0][:free], [np.inf, 1.0, 0.95, top][:free]),
+    def residual(v):
+        sigma_t, sigma_s, g, blur = theta(v)
+        return objective.at(sigma_t, g, sigma_s, blur)[1]
+
+    def exact(v):
+        """The slopes in ``v`` with ``c`` projected out (variable projection, Kaufman's form)."""
+        sigma_t, sigma_s, g, blur = theta(v)
+        c = objective.at(sigma_t, g, sigma_s, blur)[0]
+        jac = _slope_jacobian(objective, np.array([sigma_t, sigma_s, g, c, blur]), True)[0]
+        scale = jac[:, 3]
+        jac = jac - np.outer(scale, scale @ jac) / max(float(scale @ scale), 1e-300)
+        cols = [sigma_t * jac[:, 0] + sigma_s * jac[:, 1], sigma_t * jac[:, 1], jac[:, 2], jac[:, 4]]
+        return np.stack(cols[:free], axis=1)
+
+    slopes = hasattr(objective.model, "pattern_slopes") and objective.model.estimator == "fit"
+    result = optimize.least_squares(residual, x[:free], jac=exact if slopes else "2-point",
+                                    bounds=([-np.inf, 1e-6, -0.95, 0.0][:free], [np.inf, 1.0, 0.95, top][:free]),
                                     diff_step=1e-4, x_scale=[0.01, 0.01, 0.01, 0.1][:free], xtol=1e-5, ftol=1e-7,
                                     max_nfev=60)
     return np.concatenate([result.x, x[free:]])

@@ -50,8 +50,9 @@ def run_report(args):
 class Progress:
     """A progress bar on stderr (a line per stage when stderr is not a terminal)."""
 
-    def __init__(self, stream=sys.stderr, width=30):
-        self.stream, self.width, self.last = stream, width, None
+    def __init__(self, stream=None, width=30):
+        # sys.stderr looked up now, not at import: it may have been replaced since (a test's capture)
+        self.stream, self.width, self.last = stream or sys.stderr, width, None
 
     def __call__(self, fraction, message):
         if self.stream.isatty():
