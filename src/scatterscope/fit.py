@@ -530,7 +530,10 @@ def _search(coarse, start, search_blur, moves=3):
 
 
 def _levenberg_marquardt(objective, x, fit_blur):
-    """``x = (log sigma_t, albedo, g, blur)`` minimising the objective's residual (``blur`` held unless ``fit_blur``)."""
+    """``x = (log sigma_t, albedo, g, blur)`` minimising the objective's residual (``blur`` held unless ``fit_blur``).
+
+    Its tolerances are a search's (1e-4 of the misfit): the Gauss-Newton steps on the final model refine.
+    """
     free = 4 if fit_blur else 3
     top = max(objective.model.patterns[0].width, x[3] + 1e-6)
 
@@ -555,7 +558,7 @@ def _levenberg_marquardt(objective, x, fit_blur):
     slopes = hasattr(objective.model, "pattern_slopes") and objective.model.estimator == "fit"
     result = optimize.least_squares(residual, x[:free], jac=exact if slopes else "2-point",
                                     bounds=([-np.inf, 1e-6, -0.95, 0.0][:free], [np.inf, 1.0, 0.95, top][:free]),
-                                    diff_step=1e-4, x_scale=[0.01, 0.01, 0.01, 0.1][:free], xtol=1e-5, ftol=1e-7,
+                                    diff_step=1e-4, x_scale=[0.01, 0.01, 0.01, 0.1][:free], xtol=1e-4, ftol=1e-4,
                                     max_nfev=60)
     return np.concatenate([result.x, x[free:]])
 

@@ -157,7 +157,7 @@ def _packed(a):
     """float32, byte-shuffled, deflated, base64: what the page inflates with ``DecompressionStream``."""
     raw = np.ascontiguousarray(a, np.float32)
     planes = raw.view(np.uint8).reshape(-1, 4).T.tobytes()
-    return {"shape": list(raw.shape), "b64": base64.b64encode(zlib.compress(planes, 9)).decode()}
+    return {"shape": list(raw.shape), "b64": base64.b64encode(zlib.compress(planes, 6)).decode()}
 
 
 def _colour_map(name):

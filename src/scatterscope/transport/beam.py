@@ -9,15 +9,13 @@ from numba import njit
 
 from .raster import box_span, deposit
 
-__all__ = ["beam_fluence"]
+__all__ = ["beam_fluence", "beam_fluences", "entry_rays"]
 
 
 @njit(cache=True)
 def _rasterize(img, u, power, ex, ey, tx, ty, wx, wy, sigma_t):
-    ny, nx = img.shape
+    ny, nx = img.shape[:2]
     for r in range(u.shape[0]):
-        if power[r] == 0.0:
-            continue
         px = ex + u[r] * tx
         py = ey + u[r] * ty
         t0, t1 = box_span(px, py, wx, wy, nx, ny)
@@ -26,15 +24,22 @@ def _rasterize(img, u, power, ex, ey, tx, ty, wx, wy, sigma_t):
             deposit(img, px, py, wx, wy, ta, t1, power[r], sigma_t, ta)
 
 
+def entry_rays(geometry, rays_per_px=64):
+    """The sub-rays the beam is cut into: their entry positions ``u`` (px along the entry) and the width of beam each carries (px)."""
+    length = geometry.entry_length
+    n = max(1, math.ceil(length * rays_per_px))
+    return (np.arange(n) + 0.5) * (length / n), geometry.beam_width / n
+
+
 def beam_fluence(geometry, sigma_t, *, pattern=None, rays_per_px=64):
     """Fluence of the unscattered beam integrated over each pixel, region-local.
 
     Each lit ray carries irradiance 1 per pixel of width across the rays and
     decays as ``exp(-sigma_t d)``, ``d`` the distance travelled inside the
-    region. The beam is cut into ``rays_per_px`` sub-rays per pixel of entry;
-    along each the integral over a pixel is exact, across them the midpoint
-    rule holds (error ``O(rays_per_px^-2)`` in pixels the beam's edges or a
-    pixel's corners cut).
+    region. The beam is cut into ``rays_per_px`` sub-rays per pixel of entry
+    (``entry_rays``); along each the integral over a pixel is exact, across
+    them the midpoint rule holds (error ``O(rays_per_px^-2)`` in pixels the
+    beam's edges or a pixel's corners cut).
 
     Parameters
     ----------
@@ -50,13 +55,23 @@ def beam_fluence(geometry, sigma_t, *, pattern=None, rays_per_px=64):
     ndarray of shape (ny, nx), float64
         ``integral over the pixel of exp(-sigma_t d) dA`` on lit rays, px^2.
     """
+    u, _ = entry_rays(geometry, rays_per_px)
+    lit = np.ones(u.size) if pattern is None else pattern.irradiance(u)
+    return beam_fluences(geometry, sigma_t, lit[:, None], rays_per_px)[0]
+
+
+def beam_fluences(geometry, sigma_t, irradiance, rays_per_px=64):
+    """``beam_fluence`` for ``C`` lightings at once, in one walk of the rays: ``(C, ny, nx)``.
+
+    ``irradiance`` is ``(rays, C)``: what each lighting puts on each sub-ray
+    of ``entry_rays(geometry, rays_per_px)`` (any real weights: a pattern's
+    slope in its blur gives the fluence's).
+    """
+    u, share = entry_rays(geometry, rays_per_px)
+    power = np.asarray(irradiance, float) * share
+    lit = np.any(power != 0.0, axis=1)
+    img = np.zeros((geometry.ny, geometry.nx, power.shape[1]))
     (ex, ey), (tx, ty) = geometry.local_entry()
-    length = geometry.entry_length
-    n = max(1, math.ceil(length * rays_per_px))
-    u = (np.arange(n) + 0.5) * (length / n)
-    lit = np.ones(n) if pattern is None else pattern.irradiance(u)
-    power = lit * (geometry.beam_width / n)
-    img = np.zeros((geometry.ny, geometry.nx))
     wx, wy = geometry.direction
-    _rasterize(img, u, power, ex, ey, tx, ty, wx, wy, float(sigma_t))
-    return img
+    _rasterize(img, u[lit], np.ascontiguousarray(power[lit]), ex, ey, tx, ty, wx, wy, float(sigma_t))
+    return np.moveaxis(img, 2, 0)

@@ -60,10 +60,13 @@ def _irradiance(u, code, width, shift, blur):
     z = math.sqrt(0.5) / blur
     total = 0.0
     for m in range(-reach, reach + 1):
-        a = phase - 2.0 * width * m
-        if z * a < -6.0 or z * (a - width) > 6.0:
+        rise, fall = z * (phase - 2.0 * width * m), z * (phase - 2.0 * width * m - width)
+        if rise < -6.0 or fall > 6.0:
             continue  # both erf are +-1 in double precision: the term is exactly 0
-        total += 0.5 * (math.erf(z * a) - math.erf(z * (a - width)))
+        if rise > 6.0 and fall < -6.0:
+            total += 1.0  # inside the stripe: exactly 1, as above
+            continue
+        total += 0.5 * (math.erf(rise) - math.erf(fall))
     return total
 
 
@@ -85,13 +88,14 @@ def _sample_offset(xi, theta_tab, cdf_tab, guide):
 @njit(parallel=True, cache=True)
 def _trace(out, counts, seeds, n_photons, entry, theta0, w0, sigma_t, albedo, camera, share,
            pattern, theta_tab, cdf_tab, guide, track):
-    n_batches, n_bounces, ny, nx = out.shape
+    n_batches, n_bounces, ny, nx = out.shape[:4]
     ex, ey, tx, ty, length = entry
     code, width, shift = pattern
     for b in prange(n_batches):
         state = np.empty(1, np.uint64)
         state[0] = seeds[b]
         img = out[b]
+        weight = np.empty(1)  # deposit's one channel
         collisions = 0
         for _ in range(n_photons):
             u = _uniform(state) * length
@@ -110,7 +114,8 @@ def _trace(out, counts, seeds, n_photons, entry, theta0, w0, sigma_t, albedo, ca
                 free = -math.log(1.0 - _uniform(state)) / sigma_t
                 wall = box_span(x, y, wx, wy, nx, ny)[1]
                 if track:
-                    deposit(img[k], x, y, wx, wy, 0.0, min(free, wall), w * albedo * sigma_t * camera, 0.0, 0.0)
+                    weight[0] = w * albedo * sigma_t * camera
+                    deposit(img[k], x, y, wx, wy, 0.0, min(free, wall), weight, 0.0, 0.0)
                 if free >= wall:
                     break
                 x += wx * free
@@ -119,7 +124,7 @@ def _trace(out, counts, seeds, n_photons, entry, theta0, w0, sigma_t, albedo, ca
                 if not track:
                     ix = min(max(int(math.floor(x)), 0), nx - 1)
                     iy = min(max(int(math.floor(y)), 0), ny - 1)
-                    img[k, iy, ix] += w * albedo * camera
+                    img[k, iy, ix, 0] += w * albedo * camera
                 w *= albedo * share
                 theta += _sample_offset(_uniform(state), theta_tab, cdf_tab, guide)
                 wx, wy = math.cos(theta), math.sin(theta)
@@ -195,7 +200,7 @@ def render_mc(medium, geometry, *, bounces=8, pattern=None, phase="paper", photo
     counts = np.zeros(int(batches), np.int64)
     seeds = np.random.SeedSequence(int(seed)).generate_state(int(batches), dtype=np.uint64)
     start = time.perf_counter()
-    _trace(out, counts, seeds, per_batch, (ex, ey, tx, ty, geometry.entry_length),
+    _trace(out[..., None], counts, seeds, per_batch, (ex, ey, tx, ty, geometry.entry_length),
            math.radians(geometry.direction_deg), geometry.beam_width / per_batch,
            medium.sigma_t, medium.albedo, ph.camera, ph.share,
            (float(code[0]), float(code[1]), float(code[2])), theta_tab, cdf_tab, _guide_table(cdf_tab), estimator == "track")

@@ -21,7 +21,7 @@ Memory: 21 bytes per collision (2e6 photons of 6 orders: 0.25 GB), whatever the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import get_num_threads, njit, prange
@@ -29,11 +29,11 @@ from numba import get_num_threads, njit, prange
 from ..medium import Medium
 from ..phase import henyey_greenstein
 from .montecarlo import _irradiance, _uniform
-from .slab import SlabBounces, _fly, _fresnel, _hg_cos, _turn, slab_single
+from .beam import beam_fluences, entry_rays
+from .slab import SlabBounces, _fly, _fresnel, _hg_cos, _turn, single_scale
 
 __all__ = ["SlabPaths", "trace_paths"]
 
-BLUR_STEP = 1e-3  # px: the difference step of the closed-form I_1 in the blur
 _GONE = -2  # the photon has left: no later collision
 _OUTSIDE = -1  # a collision outside every pixel: not tallied
 
@@ -138,22 +138,35 @@ def _irradiance_slope(u, code, width, shift, blur):
     for m in range(-reach, reach + 1):
         a = phase - 2.0 * width * m
         b = a - width
-        if z * a < -6.0 or z * b > 6.0:
-            continue  # as in _irradiance; both terms below 1e-15 of the nearest edge's
-        total += a * math.exp(-(z * a) ** 2) - b * math.exp(-(z * b) ** 2)
+        # an edge over 6 / z away adds below 1e-15 of a near one's
+        if abs(z * a) < 6.0:
+            total += a * math.exp(-(z * a) ** 2)
+        if abs(z * b) < 6.0:
+            total -= b * math.exp(-(z * b) ** 2)
     return -total * z / (blur * math.sqrt(math.pi))
 
 
 @njit(parallel=True, cache=True)
-def _lit(out, slope, u, table):
-    """``out[photon, pattern]``: the irradiance each pattern puts on each photon's entry ray; ``slope`` (when
-    not empty) its derivative in the blur."""
+def _lit(out, u, table, slope):
+    """``out[photon, pattern]``: the irradiance each pattern puts on each photon's entry ray, or with
+    ``slope`` its derivative in the blur."""
     for p in prange(u.shape[0]):
         for q in range(table.shape[0]):
             code, width, shift, blur = int(table[q, 0]), table[q, 1], table[q, 2], table[q, 3]
-            out[p, q] = _irradiance(u[p], code, width, shift, blur)
-            if slope.shape[0] > 0:
-                slope[p, q] = _irradiance_slope(u[p], code, width, shift, blur)
+            if slope:
+                out[p, q] = _irradiance_slope(u[p], code, width, shift, blur)
+            else:
+                out[p, q] = _irradiance(u[p], code, width, shift, blur)
+
+
+def _irradiances(u, patterns, slope=False, dtype=np.float64):
+    """``(rays, N)``: what each pattern (``None``: all lit) puts on the entry rays at ``u`` (px), or with
+    ``slope`` its derivative in the blur."""
+    table = np.array([(0.0, 1.0, 0.0, 0.0) if p is None else (float(p.code), p.width, p.shift, p.blur)
+                      for p in patterns])
+    out = np.empty((u.size, len(table)), dtype)
+    _lit(out, u, table, slope)
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -188,36 +201,42 @@ class SlabPaths:
         return self.runs[0].per_batch * self.batches
 
     def _lit(self, patterns, slopes):
-        """What each pattern puts on each photon, per run (and its slope in the blur), kept for the last patterns."""
-        kept = self._kept.get("lit")
-        if kept is None or kept[0] != tuple(patterns) or (slopes and not kept[1]):
-            table = np.array([(0.0, 1.0, 0.0, 0.0) if p is None else (float(p.code), p.width, p.shift, p.blur)
-                              for p in patterns])
-            lit = []
-            for run in self.runs:
-                out = np.empty((run.u.size, len(table)), np.float32)
-                slope = np.empty((run.u.size if slopes else 0, len(table)), np.float32)
-                _lit(out, slope, run.u, table)
-                lit.append((out, slope))
-            self._kept["lit"] = (tuple(patterns), slopes, lit)
-        return self._kept["lit"][2]
+        """What each pattern puts on each photon, per run, and its slope in the blur (empty without
+        ``slopes``); each kept for the last patterns, so a search's values and slopes at one blur share it."""
+        if self._kept.get("lit", (None,))[0] != tuple(patterns):
+            self._kept["lit"] = (tuple(patterns), {})
+        kept = self._kept["lit"][1]
+        for slope in (False, True)[:1 + bool(slopes)]:
+            if slope not in kept:
+                kept[slope] = [_irradiances(run.u, patterns, slope, np.float32) for run in self.runs]
+        none = np.empty((0, len(patterns)), np.float32)
+        return [(lit, kept[True][i] if slopes else none) for i, lit in enumerate(kept[False])]
 
     def _single(self, sigma_t, g, patterns, slopes):
         """The closed-form ``I_1`` at ``sigma_s = 1``, ``(N, ny, nx)``, or ``(4, N, ny, nx)`` with the slopes
-        in ``(sigma_t, g, blur)`` (differences of the closed form in ``sigma_t`` and ``blur``); ``g`` only scales it."""
-        key = (float(sigma_t), tuple(patterns), slopes)
+        in ``(sigma_t, g, blur)`` (central differences in ``sigma_t``, exact in the blur); ``g`` only scales it.
+
+        Each is kept for the last ``(sigma_t, patterns)``; all patterns share one walk of the beam (``beam_fluences``).
+        """
+        key = (float(sigma_t), tuple(patterns))
         if self._kept.get("single", (None,))[0] != key:
-            def closed(s, blur=0.0):
-                return np.stack([slab_single(Medium(s, 1.0, 0.0), self.geometry, self.slab,
-                                             pattern=None if p is None else replace(p, blur=p.blur + blur)) / s
-                                 for p in patterns])
-            value = closed(sigma_t)
-            if slopes:
-                h = 1e-4 * sigma_t
-                value = np.stack([value, (closed(sigma_t + h) - closed(sigma_t - h)) / (2.0 * h), np.zeros_like(value),
-                                  (closed(sigma_t, BLUR_STEP) - value) / BLUR_STEP])
-            self._kept["single"] = (key, value)
-        value = self._kept["single"][1] * float(henyey_greenstein(0.0, g) / henyey_greenstein(0.0, 0.0))
+            self._kept["single"] = (key, {})
+        kept = self._kept["single"][1]
+        u, _ = entry_rays(self.geometry)
+
+        def closed(s, irradiance):
+            return single_scale(Medium(s, 1.0, 0.0), self.slab) / s * beam_fluences(self.geometry, s, irradiance)
+
+        if False not in kept:
+            kept[False] = closed(sigma_t, _irradiances(u, patterns))
+        if slopes and True not in kept:
+            h, lit = 1e-4 * sigma_t, _irradiances(u, patterns)
+            kept[True] = ((closed(sigma_t + h, lit) - closed(sigma_t - h, lit)) / (2.0 * h),
+                          closed(sigma_t, _irradiances(u, patterns, slope=True)))
+        value = kept[False]
+        if slopes:
+            value = np.stack([value, kept[True][0], np.zeros_like(value), kept[True][1]])
+        value = value * float(henyey_greenstein(0.0, g) / henyey_greenstein(0.0, 0.0))
         if slopes:
             value[2] = value[0] * _hg_score(0.0, g)  # I_1 goes as p_g(pi/2)
         return value

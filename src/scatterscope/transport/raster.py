@@ -43,13 +43,14 @@ def _first_cell(p, w, n):
 
 @njit(cache=True)
 def deposit(img, px, py, wx, wy, ta, tb, weight, sigma_t, t_ref):
-    """Add ``weight * integral_{ta}^{tb} exp(-sigma_t (t - t_ref)) dt`` to the pixels crossed.
+    """Add ``weight[c] * integral_{ta}^{tb} exp(-sigma_t (t - t_ref)) dt`` to ``img[..., c]`` of the pixels crossed.
 
     The segment ``p + t w``, ``t in [ta, tb]``, is walked cell by cell
     (Amanatides & Woo); each pixel gets the exact integral over its chord.
-    ``sigma_t = 0`` gives plain chord lengths.
+    ``sigma_t = 0`` gives plain chord lengths. ``img`` is ``(ny, nx, C)``:
+    one walk serves ``C`` weightings of the same segment (the patterns of a beam).
     """
-    ny, nx = img.shape
+    ny, nx = img.shape[:2]
     if tb <= ta:
         return
     x = px + wx * ta
@@ -70,7 +71,8 @@ def deposit(img, px, py, wx, wy, ta, tb, weight, sigma_t, t_ref):
                 seg = math.exp(-sigma_t * (t - t_ref)) * -math.expm1(-sigma_t * (tn - t)) / sigma_t
             else:
                 seg = tn - t
-            img[iy, ix] += weight * seg
+            for c in range(weight.shape[0]):
+                img[iy, ix, c] += weight[c] * seg
         if tn >= tb:
             return
         if tmx < tmy:

@@ -90,11 +90,15 @@ class Slab:
         return (math.exp(-sigma_t * (self.height - z1)) - math.exp(-sigma_t * (self.height - z0))) / sigma_t
 
 
+def single_scale(medium, slab):
+    """``I_1`` per unit beam fluence: ``sigma_s p(pi/2)`` times the escape through the depth and the surface."""
+    return (medium.sigma_s * float(henyey_greenstein(0.0, medium.g)) * slab.escape_depth(medium.sigma_t)
+            * slab.camera_transmittance)
+
+
 def slab_single(medium, geometry, slab, *, pattern=None):
     """``I_1`` of the slab in closed form, region-local (ny, nx); radiance per unit irradiance."""
-    fluence = beam_fluence(geometry, medium.sigma_t, pattern=pattern)
-    return (medium.sigma_s * float(henyey_greenstein(0.0, medium.g)) * fluence * slab.escape_depth(medium.sigma_t)
-            * slab.camera_transmittance)
+    return single_scale(medium, slab) * beam_fluence(geometry, medium.sigma_t, pattern=pattern)
 
 
 @dataclass(frozen=True, eq=False)
