@@ -52,3 +52,18 @@ def test_region_offset_only_moves_the_image():
     at_origin = Geometry((0, 0, 20, 10), ((0.0, 2.0), (0.0, 8.0)), 10.0)
     offset = Geometry((7, 3, 27, 13), ((7.0, 5.0), (7.0, 11.0)), 10.0)
     np.testing.assert_allclose(beam_fluence(offset, 0.3), beam_fluence(at_origin, 0.3), rtol=1e-12)
+
+
+def test_compiled_irradiances_match_the_pattern():
+    """The compiled irradiance (beam, photons) against ``Pattern.irradiance``; its blur slope against differences."""
+    from scatterscope.transport.beam import irradiances
+
+    u = np.linspace(-3.0, 45.0, 4001)
+    patterns = [Pattern(4, 1.5), Pattern(4, 2.0, blur=0.05), Pattern(3, 0.7, blur=1.3), Pattern(4, 1.0, "sine", 0.8)]
+    np.testing.assert_allclose(irradiances(u, patterns + [None]),
+                               np.stack([p.irradiance(u) for p in patterns] + [np.ones_like(u)], axis=1), atol=1e-13)
+    h = 1e-5
+    for p in patterns[1:]:
+        up, down = (Pattern(p.width, p.shift, p.kind, p.blur + s) for s in (h, -h))
+        np.testing.assert_allclose(irradiances(u, [p], slope=True)[:, 0], (up.irradiance(u) - down.irradiance(u)) / (2 * h),
+                                   atol=2e-6 / p.blur)

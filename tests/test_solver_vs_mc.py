@@ -68,3 +68,14 @@ def test_patterned_beam_matches_monte_carlo(tank, pattern):
     lit_rows = solver[0][:, 1] > 0.5 * solver[0][:, 1].max()
     if pattern.kind == "stripes":
         np.testing.assert_array_equal(np.flatnonzero(lit_rows)[:5], [12, 13, 14, 15, 20])
+
+
+def test_patterns_rendered_together_match_one_by_one():
+    """``render_patterns`` (one recursion for all) against ``render_bounces`` per pattern."""
+    from scatterscope.transport.solver import render_patterns
+
+    geo = Geometry((0, 0, 40, 30), ((0.0, 5.0), (0.0, 25.0)), 15.0)
+    patterns = [Pattern(4, 0.0), Pattern(4, 1.5, blur=0.3), None]
+    together = render_patterns(0.2, geo, patterns, g=0.4, bounces=5, n_angles=16)
+    apart = np.stack([render_bounces(0.2, geo, g=0.4, bounces=5, pattern=p, n_angles=16).unit_images for p in patterns])
+    np.testing.assert_allclose(together, apart, rtol=1e-5, atol=1e-7 * float(apart.max()))  # float32 light fields

@@ -29,6 +29,7 @@ from scipy import optimize
 
 from .separate import footprint_response, separate
 from .transport import render_bounces
+from .transport.solver import render_patterns
 from .transport.paths import trace_paths
 from .transport.slab import render_slab
 
@@ -269,8 +270,10 @@ class CaptureModel:
         if key not in self._cache:
             if len(self._cache) > 12:
                 self._cache.clear()
-            self._cache[key] = np.stack([self.unit_images(sigma_t, g, replace(p, blur=max(blur, 0.0)))
-                                         for p in self.patterns])
+            self._cache[key] = self.geometry.embed(render_patterns(
+                sigma_t, self.geometry, [replace(p, blur=max(blur, 0.0)) for p in self.patterns], g=g,
+                bounces=self.bounces, supersample=self.supersample, n_angles=self.n_angles))
+            self.renders += 1
         return self._cache[key]
 
     def separated(self, sigma_t, g, sigma_s, blur=0.0):

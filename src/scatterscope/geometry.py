@@ -195,9 +195,12 @@ class Geometry:
         return inside & (u >= 0) & (u <= self.entry_length) & (s >= 0)
 
     def embed(self, image):
-        """Place region-local images (last two axes ``(ny, nx)``) into the camera frame."""
+        """Place region-local images (last two axes ``(ny, nx)``) into the camera frame (``image`` itself
+        when the region is the whole frame)."""
         image = np.asarray(image)
-        out = np.zeros(image.shape[:-2] + self.shape, dtype=image.dtype)
         x0, y0, x1, y1 = self.region
+        if image.shape[-2:] == self.shape:
+            return image  # the region is the frame
+        out = np.zeros(image.shape[:-2] + self.shape, dtype=image.dtype)
         out[..., y0:y1, x0:x1] = image
         return out

@@ -28,7 +28,7 @@ Everything streams: an iterable of images is reduced to a few per-pixel sums.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -73,16 +73,15 @@ def footprint_response(geometry, pattern, samples=8, table=512):
     ``r`` averages the pattern's irradiance over ``samples^2`` points of the
     pixel that lie on the beam (``0 <= u <= entry_length``), so ``r`` is the
     lit share of the light a full pattern would bring there. Away from the
-    beam's edges it is tabulated over one period and looked up, so the cost
-    does not grow with the frame beyond one interpolation.
+    beam's edges it is tabulated over one period (``_period_table``, shared
+    by every shift) and looked up, so the cost does not grow with the frame
+    beyond one interpolation.
     """
     u, _ = geometry.entry_coordinates()
-    du_dx, du_dy = geometry.entry_gradient()
     period, length = 2.0 * pattern.width, geometry.entry_length
-    offsets = (np.arange(samples) + 0.5) / samples - 0.5
-    spread = (du_dx * offsets[:, None] + du_dy * offsets[None, :]).ravel()
+    spread = _spread(geometry, samples)
     phase = np.arange(table) * (period / table)
-    tab = pattern.irradiance(phase[:, None] + pattern.shift + spread[None, :]).mean(axis=1)
+    tab = _period_table(geometry, replace(pattern, shift=0.0), samples, table)
     r = np.interp(np.mod(u - pattern.shift, period), np.append(phase, period), np.append(tab, tab[0]))
     reach = np.abs(spread).max()
     edge = (np.abs(u) < reach) | (np.abs(u - length) < reach)
@@ -92,6 +91,20 @@ def footprint_response(geometry, pattern, samples=8, table=512):
     r[edge] = np.where(on_beam.any(axis=1), lit / np.maximum(on_beam.sum(axis=1), 1), 0.0)
     r.flags.writeable = False  # cached: shared by every call with this geometry and pattern
     return r
+
+
+def _spread(geometry, samples):
+    """Entry coordinates of a pixel's ``samples^2`` points relative to its centre's."""
+    du_dx, du_dy = geometry.entry_gradient()
+    offsets = (np.arange(samples) + 0.5) / samples - 0.5
+    return (du_dx * offsets[:, None] + du_dy * offsets[None, :]).ravel()
+
+
+@lru_cache(maxsize=64)
+def _period_table(geometry, pattern, samples, table):
+    """A footprint's mean irradiance under ``pattern`` (shift 0) at ``table`` phases of one period."""
+    phase = np.arange(table) * (2.0 * pattern.width / table)
+    return pattern.irradiance(phase[:, None] + _spread(geometry, samples)[None, :]).mean(axis=1)
 
 
 def _unmix(total, count, black):

@@ -5,11 +5,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
+from .montecarlo import _irradiance, _irradiance_slope
 from .raster import box_span, deposit
 
-__all__ = ["beam_fluence", "beam_fluences", "entry_rays"]
+__all__ = ["beam_fluence", "beam_fluences", "entry_rays", "irradiances"]
 
 
 @njit(cache=True)
@@ -22,6 +23,29 @@ def _rasterize(img, u, power, ex, ey, tx, ty, wx, wy, sigma_t):
         ta = max(t0, 0.0)
         if t1 > ta:
             deposit(img, px, py, wx, wy, ta, t1, power[r], sigma_t, ta)
+
+
+@njit(parallel=True, cache=True)
+def _lit(out, u, table, slope):
+    """``out[ray, pattern]``: the irradiance each pattern puts on each entry ray (a sub-ray of the beam,
+    or a photon's), or with ``slope`` its derivative in the blur."""
+    for p in prange(u.shape[0]):
+        for q in range(table.shape[0]):
+            code, width, shift, blur = int(table[q, 0]), table[q, 1], table[q, 2], table[q, 3]
+            if slope:
+                out[p, q] = _irradiance_slope(u[p], code, width, shift, blur)
+            else:
+                out[p, q] = _irradiance(u[p], code, width, shift, blur)
+
+
+def irradiances(u, patterns, slope=False, dtype=np.float64):
+    """``(rays, N)``: what each pattern (``None``: all lit) puts on the entry rays at ``u`` (px), or with
+    ``slope`` its derivative in the blur."""
+    table = np.array([(0.0, 1.0, 0.0, 0.0) if p is None else (float(p.code), p.width, p.shift, p.blur)
+                      for p in patterns])
+    out = np.empty((u.size, len(table)), dtype)
+    _lit(out, u, table, slope)
+    return out
 
 
 def entry_rays(geometry, rays_per_px=64):
@@ -56,8 +80,7 @@ def beam_fluence(geometry, sigma_t, *, pattern=None, rays_per_px=64):
         ``integral over the pixel of exp(-sigma_t d) dA`` on lit rays, px^2.
     """
     u, _ = entry_rays(geometry, rays_per_px)
-    lit = np.ones(u.size) if pattern is None else pattern.irradiance(u)
-    return beam_fluences(geometry, sigma_t, lit[:, None], rays_per_px)[0]
+    return beam_fluences(geometry, sigma_t, irradiances(u, [pattern]), rays_per_px)[0]
 
 
 def beam_fluences(geometry, sigma_t, irradiance, rays_per_px=64):

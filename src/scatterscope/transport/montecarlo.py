@@ -46,11 +46,18 @@ def _uniform(state):
 
 
 @njit(cache=True)
+def _phase(u, shift, width):
+    """``(u - shift) mod 2 width`` by ``floor`` (a float ``%`` compiles to the slow ``fmod``)."""
+    x = u - shift
+    return x - 2.0 * width * math.floor(x / (2.0 * width))
+
+
+@njit(cache=True)
 def _irradiance(u, code, width, shift, blur):
     """Compiled twin of ``Pattern.irradiance`` with blur (code 0: all lit, 1 stripes, 2 sine)."""
     if code == 0:
         return 1.0
-    phase = (u - shift) % (2.0 * width)
+    phase = _phase(u, shift, width)
     if code == 2:
         damp = math.exp(-0.5 * (math.pi * blur / width) ** 2)
         return 0.5 * (1.0 + damp * math.cos(math.pi * phase / width))
@@ -68,6 +75,29 @@ def _irradiance(u, code, width, shift, blur):
             continue
         total += 0.5 * (math.erf(rise) - math.erf(fall))
     return total
+
+
+@njit(cache=True)
+def _irradiance_slope(u, code, width, shift, blur):
+    """``d/dblur`` of ``_irradiance``: 0 unblurred (and for full light)."""
+    if code == 0 or blur == 0.0:
+        return 0.0
+    phase = _phase(u, shift, width)
+    if code == 2:
+        damp = math.exp(-0.5 * (math.pi * blur / width) ** 2)
+        return -0.5 * damp * (math.pi / width) ** 2 * blur * math.cos(math.pi * phase / width)
+    reach = int(math.ceil(6.0 * blur / (2.0 * width))) + 1
+    z = math.sqrt(0.5) / blur
+    total = 0.0
+    for m in range(-reach, reach + 1):
+        a = phase - 2.0 * width * m
+        b = a - width
+        # an edge over 6 / z away adds below 1e-15 of a near one's
+        if abs(z * a) < 6.0:
+            total += a * math.exp(-(z * a) ** 2)
+        if abs(z * b) < 6.0:
+            total -= b * math.exp(-(z * b) ** 2)
+    return -total * z / (blur * math.sqrt(math.pi))
 
 
 def _guide_table(cdf, size=16384):

@@ -28,8 +28,8 @@ from numba import get_num_threads, njit, prange
 
 from ..medium import Medium
 from ..phase import henyey_greenstein
-from .montecarlo import _irradiance, _uniform
-from .beam import beam_fluences, entry_rays
+from .montecarlo import _uniform
+from .beam import beam_fluences, entry_rays, irradiances
 from .slab import SlabBounces, _fly, _fresnel, _hg_cos, _turn, single_scale
 
 __all__ = ["SlabPaths", "trace_paths"]
@@ -123,52 +123,6 @@ def _reweight(out, starts, pix, contrib, dist, up, scat, lit, dlit, first, d_sig
                     score += _hg_score(scat[p, k], g)
 
 
-@njit(cache=True)
-def _irradiance_slope(u, code, width, shift, blur):
-    """``d/dblur`` of ``_irradiance``: 0 unblurred (and for full light)."""
-    if code == 0 or blur == 0.0:
-        return 0.0
-    phase = (u - shift) % (2.0 * width)
-    if code == 2:
-        damp = math.exp(-0.5 * (math.pi * blur / width) ** 2)
-        return -0.5 * damp * (math.pi / width) ** 2 * blur * math.cos(math.pi * phase / width)
-    reach = int(math.ceil(6.0 * blur / (2.0 * width))) + 1
-    z = math.sqrt(0.5) / blur
-    total = 0.0
-    for m in range(-reach, reach + 1):
-        a = phase - 2.0 * width * m
-        b = a - width
-        # an edge over 6 / z away adds below 1e-15 of a near one's
-        if abs(z * a) < 6.0:
-            total += a * math.exp(-(z * a) ** 2)
-        if abs(z * b) < 6.0:
-            total -= b * math.exp(-(z * b) ** 2)
-    return -total * z / (blur * math.sqrt(math.pi))
-
-
-@njit(parallel=True, cache=True)
-def _lit(out, u, table, slope):
-    """``out[photon, pattern]``: the irradiance each pattern puts on each photon's entry ray, or with
-    ``slope`` its derivative in the blur."""
-    for p in prange(u.shape[0]):
-        for q in range(table.shape[0]):
-            code, width, shift, blur = int(table[q, 0]), table[q, 1], table[q, 2], table[q, 3]
-            if slope:
-                out[p, q] = _irradiance_slope(u[p], code, width, shift, blur)
-            else:
-                out[p, q] = _irradiance(u[p], code, width, shift, blur)
-
-
-def _irradiances(u, patterns, slope=False, dtype=np.float64):
-    """``(rays, N)``: what each pattern (``None``: all lit) puts on the entry rays at ``u`` (px), or with
-    ``slope`` its derivative in the blur."""
-    table = np.array([(0.0, 1.0, 0.0, 0.0) if p is None else (float(p.code), p.width, p.shift, p.blur)
-                      for p in patterns])
-    out = np.empty((u.size, len(table)), dtype)
-    _lit(out, u, table, slope)
-    return out
-
-
 @dataclass(frozen=True, eq=False)
 class _Run:
     """One run's collisions, ``(photons, orders)``; orders below ``first`` are kept only for their ratios."""
@@ -208,7 +162,7 @@ class SlabPaths:
         kept = self._kept["lit"][1]
         for slope in (False, True)[:1 + bool(slopes)]:
             if slope not in kept:
-                kept[slope] = [_irradiances(run.u, patterns, slope, np.float32) for run in self.runs]
+                kept[slope] = [irradiances(run.u, patterns, slope, np.float32) for run in self.runs]
         none = np.empty((0, len(patterns)), np.float32)
         return [(lit, kept[True][i] if slopes else none) for i, lit in enumerate(kept[False])]
 
@@ -228,11 +182,11 @@ class SlabPaths:
             return single_scale(Medium(s, 1.0, 0.0), self.slab) / s * beam_fluences(self.geometry, s, irradiance)
 
         if False not in kept:
-            kept[False] = closed(sigma_t, _irradiances(u, patterns))
+            kept[False] = closed(sigma_t, irradiances(u, patterns))
         if slopes and True not in kept:
-            h, lit = 1e-4 * sigma_t, _irradiances(u, patterns)
+            h, lit = 1e-4 * sigma_t, irradiances(u, patterns)
             kept[True] = ((closed(sigma_t + h, lit) - closed(sigma_t - h, lit)) / (2.0 * h),
-                          closed(sigma_t, _irradiances(u, patterns, slope=True)))
+                          closed(sigma_t, irradiances(u, patterns, slope=True)))
         value = kept[False]
         if slopes:
             value = np.stack([value, kept[True][0], np.zeros_like(value), kept[True][1]])

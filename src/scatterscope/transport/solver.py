@@ -10,10 +10,10 @@ from threadpoolctl import ThreadpoolController
 
 from ..geometry import Geometry
 from ..phase import PlanePhase
-from .beam import beam_fluence
+from .beam import beam_fluences, entry_rays, irradiances
 from .sweep import propagate
 
-__all__ = ["Bounces", "render_bounces"]
+__all__ = ["Bounces", "render_bounces", "render_patterns"]
 
 # OpenBLAS threads spin for a while after each product and take the cores the
 # compiled sweep needs next; with one BLAS thread a render is 1.3-6x faster
@@ -152,59 +152,87 @@ def render_bounces(sigma_t, geometry, *, g=0.0, bounces=8, pattern=None, phase="
     sigma_s = None
     if hasattr(sigma_t, "sigma_t"):
         sigma_t, g, sigma_s = sigma_t.sigma_t, sigma_t.g, sigma_t.sigma_s
+    if tol is not None and not (0 < tol < 1 and sigma_s):
+        raise ValueError(f"tol needs a Medium with sigma_s > 0 and 0 < tol < 1, got tol={tol!r}")
+    bounces, n_angles, s = _checked(sigma_t, bounces, n_angles, supersample)
+    ph = PlanePhase(g, phase)
+    with _THREADS.limit(limits=1, user_api="blas"):
+        angles, images, fields, beam = _render_unit(sigma_t / s, _refined(geometry, s), ph, bounces, [_scaled(pattern, s)],
+                                                    n_angles, lightfields, None if tol is None else (tol, sigma_s / s))
+    if fields is not None:
+        fields = _binned(fields[0], s, 2).astype(np.float32)
+    return Bounces(float(sigma_t), ph, geometry, angles, _binned(images[0], s), fields, _bin(beam[0], s) / s**2)
+
+
+def render_patterns(sigma_t, geometry, patterns, *, g=0.0, bounces=8, phase="paper", n_angles=64, supersample=2):
+    """``render_bounces(...).unit_images`` under each of ``patterns`` (``None``: all lit), ``(N, K, ny, nx)``.
+
+    One recursion carries every pattern (a leading axis of the light
+    fields): they share each sweep and each scattering product, so ``N``
+    patterns cost far less than ``N`` renders.
+    """
+    bounces, n_angles, s = _checked(sigma_t, bounces, n_angles, supersample)
+    with _THREADS.limit(limits=1, user_api="blas"):
+        images = _render_unit(sigma_t / s, _refined(geometry, s), PlanePhase(g, phase), bounces,
+                              [_scaled(p, s) for p in patterns], n_angles, False, None)[1]
+    return np.stack([_binned(im, s) for im in images])
+
+
+def _checked(sigma_t, bounces, n_angles, supersample):
     if not (math.isfinite(sigma_t) and sigma_t > 0):
         raise ValueError(f"sigma_t must be > 0, got {sigma_t!r}")
     if int(bounces) < 1:
         raise ValueError(f"bounces must be >= 1, got {bounces!r}")
     if int(n_angles) < 8:
         raise ValueError(f"n_angles must be >= 8, got {n_angles!r}")
-    if tol is not None and not (0 < tol < 1 and sigma_s):
-        raise ValueError(f"tol needs a Medium with sigma_s > 0 and 0 < tol < 1, got tol={tol!r}")
     if int(supersample) < 1:
         raise ValueError(f"supersample must be >= 1, got {supersample!r}")
-    bounces, n_angles, s = int(bounces), int(n_angles), int(supersample)
-    with _THREADS.limit(limits=1, user_api="blas"):
-        fine = _render_unit(sigma_t / s, _refined(geometry, s), PlanePhase(g, phase), bounces,
-                            None if pattern is None else pattern.scaled(s),
-                            n_angles, lightfields, None if tol is None else (tol, sigma_s / s))
-    bounces = fine.n_bounces
-    # Fine units: lengths and the beam's irradiance per width are s times larger (docs/model.md).
-    k = np.arange(1, bounces + 1, dtype=float)
-    images = _bin(fine.unit_images, s) * s ** -(k + 1)[:, None, None]
-    fields = None
-    if lightfields:
-        fields = (_bin(fine.unit_lightfields, s) * (s ** -(k + 2))[:, None, None, None]).astype(np.float32)
-    return Bounces(float(sigma_t), fine.phase, geometry, fine.angles, images, fields, _bin(fine.beam, s) / s**2)
+    return int(bounces), int(n_angles), int(supersample)
 
 
-def _render_unit(sigma_t, geometry, ph, bounces, pattern, n_angles, lightfields, stop):
-    """The recursion on the solver's own grid (one pixel = one cell); ``stop`` is ``(tol, sigma_s)`` or None."""
+def _scaled(pattern, factor):
+    return None if pattern is None else pattern.scaled(factor)
+
+
+def _binned(fine, s, extra=1):
+    """Fine-grid bounce images (or light fields, ``extra=2``) back on the pixels, ``(K, ...)``.
+
+    Fine units: lengths and the beam's irradiance per width are ``s`` times larger (docs/model.md).
+    """
+    k = np.arange(1, fine.shape[0] + 1, dtype=float)
+    return _bin(fine, s) * (s ** -(k + extra)).reshape((-1,) + (1,) * (fine.ndim - 1))
+
+
+def _render_unit(sigma_t, geometry, ph, bounces, patterns, n_angles, lightfields, stop):
+    """The recursion on the solver's own grid (one pixel = one cell), every pattern at once.
+
+    Returns ``(angles, images, fields, beam)``, each with a leading pattern
+    axis; ``stop`` is ``(tol, sigma_s)`` or None (on the light of all patterns together).
+    """
     d = 2.0 * np.pi / n_angles
     angles = math.radians(geometry.direction_deg) + d * np.arange(n_angles)
-    beam = beam_fluence(geometry, sigma_t, pattern=pattern)
+    beam = beam_fluences(geometry, sigma_t, irradiances(entry_rays(geometry)[0], patterns))
     scatter = scatter_matrix(ph, n_angles)
-
-    images = np.empty((bounces,) + beam.shape)
-    images[0] = ph.camera * beam
-    fields = np.empty((bounces, n_angles) + beam.shape, np.float32) if lightfields else None
-    emission = (ph.beam_kernel(n_angles)[:, None, None] * beam[None]).astype(np.float32)
-    count, light = bounces, images[0].sum()
+    n, shape = len(patterns), beam.shape[1:]
+    images = np.empty((n, bounces) + shape)
+    images[:, 0] = ph.camera * beam
+    fields = np.empty((n, bounces, n_angles) + shape, np.float32) if lightfields else None
+    emission = (ph.beam_kernel(n_angles)[:, None, None] * beam[:, None]).astype(np.float32)
+    count, light = bounces, images[:, 0].sum()
     for k in range(1, bounces + 1):
         if k == count and not lightfields:
             break
-        field = propagate(emission, angles, sigma_t)
+        field = propagate(emission.reshape((-1,) + shape), np.tile(angles, n), sigma_t).reshape(emission.shape)
         if lightfields:
-            fields[k - 1] = field
+            fields[:, k - 1] = field
         if k == count:
             break
-        images[k] = ph.camera * d * field.sum(axis=0, dtype=np.float64)
+        images[:, k] = ph.camera * d * field.sum(axis=1, dtype=np.float64)
         if stop is not None:
-            share = images[k].sum() * stop[1] ** k
+            share = images[:, k].sum() * stop[1] ** k
             light += share
             if share <= stop[0] * light:
                 count = k + 1
         if lightfields or k + 1 < count:
-            emission = (scatter @ field.reshape(n_angles, -1)).reshape(field.shape)
-    images = images[:count]
-    fields = None if fields is None else fields[:count]
-    return Bounces(float(sigma_t), ph, geometry, angles, images, fields, beam)
+            emission = np.matmul(scatter, field.reshape(n, n_angles, -1)).reshape(field.shape)
+    return angles, images[:, :count], None if fields is None else fields[:, :count], beam
