@@ -279,7 +279,7 @@ class CaptureModel:
     def separated(self, sigma_t, g, sigma_s, blur=0.0):
         """The modelled ``(I1, IM)`` of the separation, per unit scale ``c``."""
         weights = float(sigma_s) ** np.arange(1, self.bounces + 1)
-        images = np.tensordot(self.pattern_images(sigma_t, g, blur), weights, axes=([1], [0]))
+        images = _weighted(self.pattern_images(sigma_t, g, blur), weights)
         sep = separate((im[..., None] for im in images), self.patterns, self.geometry, estimator=self.estimator)
         return sep.single[..., 0].astype(float), sep.multiple[..., 0].astype(float)
 
@@ -317,7 +317,7 @@ class SlabCaptureModel(CaptureModel):
         self.renders += 1
         self._cache.clear()
 
-    def near(self, sigma_t, g, tol=0.02):
+    def near(self, sigma_t, g, tol=0.05):
         """Whether the paths are anchored within ``tol`` of ``(sigma_t, g)`` (relative in ``sigma_t``)."""
         return (self.paths is not None and abs(math.log(sigma_t / self.paths.sigma_t)) < tol
                 and abs(g - self.paths.g) < tol)
@@ -358,6 +358,12 @@ class SlabCaptureModel(CaptureModel):
         return self._images(sigma_t, g, blur, per_batch=True)[:, :-1]
 
 
+def _weighted(images, weights):
+    """``sum_k weights[k] images[:, k]`` of ``(N, K, rows, cols)`` images (moving no axis, and no BLAS:
+    its threads would spin against the compiled kernels')."""
+    return np.einsum("k,nk...->n...", weights, images)
+
+
 def _model_noise(objective, theta, jac):
     """Covariance of the parameters from the model's own Monte Carlo noise, or ``None`` for a deterministic model.
 
@@ -377,7 +383,7 @@ def _model_noise(objective, theta, jac):
     weights = float(sigma_s) ** np.arange(1, batches.shape[2] + 1)
     steps = []
     for b in range(n):
-        images = np.tensordot((total - batches[b]) / (n - 1), weights, axes=([1], [0]))
+        images = _weighted((total - batches[b]) / (n - 1), weights)
         sep = separate((im[..., None] for im in images), model.patterns, model.geometry, estimator=model.estimator)
         res = _residual(objective.reduce((sep.single[..., 0], sep.multiple[..., 0])), objective.data, objective.weights, c)
         steps.append(np.linalg.lstsq(jac, -res, rcond=None)[0])
@@ -504,7 +510,9 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
         progress(0.8, "refining at full resolution")
     fine = _Objective(model, single, multiple, blur, **objective)
     theta = np.array([sigma_t, sigma_s, g, fine.at(sigma_t, g, sigma_s, blur)[0], blur])
-    theta, jac, res = _gauss_newton(fine, theta, fit_blur, hold_blur=getattr(model, "search_blur", False))
+    # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
+    theta, jac, res = _gauss_newton(fine, theta, fit_blur, steps=0 if model is search else 3,
+                                    hold_blur=getattr(model, "search_blur", False))
     cov = np.full((5, 5), np.nan)
     cov[:jac.shape[1], :jac.shape[1]] = _covariance(jac, res, jac.shape[1])
     noise = _model_noise(fine, theta, jac)
@@ -611,10 +619,9 @@ def separated_components(model, sigma_t, g, blur=0.0):
     approximation. ``S_k + M_k`` is bounce ``k`` under full illumination.
     """
     images = model.pattern_images(sigma_t, g, blur)
-    parts = [separate((im[..., None] for im in images[:, k]), model.patterns, model.geometry, estimator=model.estimator)
-             for k in range(images.shape[1])]
-    return (np.stack([p.single[..., 0] for p in parts]).astype(float),
-            np.stack([p.multiple[..., 0] for p in parts]).astype(float))
+    # every estimator separates each channel alone: the bounces go through as channels of one separation
+    sep = separate(iter(np.moveaxis(images, 1, -1)), model.patterns, model.geometry, estimator=model.estimator)
+    return np.moveaxis(sep.single, -1, 0).astype(float), np.moveaxis(sep.multiple, -1, 0).astype(float)
 
 
 def _bounded(theta):
