@@ -318,7 +318,11 @@ class SlabCaptureModel(CaptureModel):
         self._cache.clear()
 
     def near(self, sigma_t, g, tol=0.05):
-        """Whether the paths are anchored within ``tol`` of ``(sigma_t, g)`` (relative in ``sigma_t``)."""
+        """Whether the paths are anchored within ``tol`` of ``(sigma_t, g)`` (relative in ``sigma_t``).
+
+        At 0.05 in ``g`` the reweighted tallies keep 83-94 % of their effective photons (orders 2-6,
+        milk-a; 0.05 in ``log sigma_t`` keeps 99 %): the noise grows by at most 10 %.
+        """
         return (self.paths is not None and abs(math.log(sigma_t / self.paths.sigma_t)) < tol
                 and abs(g - self.paths.g) < tol)
 
