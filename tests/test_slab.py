@@ -233,7 +233,7 @@ def test_slab_analysis_recovers_its_own_capture(slab_analysis):
     record = json.loads((slab_analysis / "an" / "result.json").read_text())
     assert record["model"] == "slab"
     ch = record["channels"][0]
-    # The targets. Measured 0.5005 /mm, 0.7934, 0.3068 (the model's Monte Carlo, 2e6 photons,
+    # The targets. Measured 0.5012 /mm, 0.7985, 0.3025 (the model's Monte Carlo, 2e6 photons,
     # and the capture's, 8e6, limit it; docs/analysis.md)
     assert ch["sigma_t"] == pytest.approx(0.5, rel=0.005)
     assert ch["albedo"] == pytest.approx(0.8, abs=0.01) and ch["g"] == pytest.approx(0.3, abs=0.02)

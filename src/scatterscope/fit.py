@@ -300,8 +300,8 @@ class SlabCaptureModel(CaptureModel):
 
     forward_differences = True
     difference_step = 1e-3
-    # the search (on few photons) fits the blur and the final steps hold it: a new blur is a new
-    # irradiance for every photon, the dearest part of a step
+    # the search fits the blur with the rest (its exact slope is cheap); the final steps refine it, since
+    # on the search's few photons it came out 0.045-0.05 px for sharp stripes and biased the albedo by -0.014
     search_blur = True
     TAIL = (6, 0.125)
 
@@ -515,8 +515,7 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     fine = _Objective(model, single, multiple, blur, **objective)
     theta = np.array([sigma_t, sigma_s, g, fine.at(sigma_t, g, sigma_s, blur)[0], blur])
     # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
-    theta, jac, res = _gauss_newton(fine, theta, fit_blur, steps=0 if model is search else 3,
-                                    hold_blur=getattr(model, "search_blur", False))
+    theta, jac, res = _gauss_newton(fine, theta, fit_blur, steps=0 if model is search else 3)
     cov = np.full((5, 5), np.nan)
     cov[:jac.shape[1], :jac.shape[1]] = _covariance(jac, res, jac.shape[1])
     noise = _model_noise(fine, theta, jac)
@@ -578,15 +577,14 @@ def _levenberg_marquardt(objective, x, fit_blur):
     return np.concatenate([result.x, x[free:]])
 
 
-def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3, hold_blur=False):
+def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
     """Gauss-Newton steps from ``theta`` while they lower the misfit by ``rtol``.
 
-    With ``hold_blur`` the steps keep the blur (the Jacobian still has its column, for the intervals).
     Returns the parameters, the Jacobian at the last linearisation point and the residual.
     """
     jac, res = _jacobian(objective, theta, fit_blur)
     for _ in range(steps):
-        step = np.linalg.lstsq(jac[:, :4] if hold_blur else jac, -res, rcond=None)[0]
+        step = np.linalg.lstsq(jac, -res, rcond=None)[0]
         trial = _bounded(theta + np.append(step, [0.0] * (5 - step.size)))
         trial[3] = objective.at(trial[0], trial[2], trial[1], trial[4])[0]
         trial_res = objective.theta_residual(trial)
