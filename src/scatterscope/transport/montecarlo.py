@@ -53,6 +53,15 @@ def _phase(u, shift, width):
 
 
 @njit(cache=True)
+def _near_edges(phase, width, z):
+    """The range of lit intervals ``[2 width m, 2 width m + width)`` with an edge within ``6 / z`` of ``phase``
+    or around it: the only terms of the blurred stripes that are not exactly 0 in double precision."""
+    reach = 6.0 / z
+    return (int(math.ceil((phase - width - reach) / (2.0 * width))),
+            int(math.floor((phase + reach) / (2.0 * width))) + 1)
+
+
+@njit(cache=True)
 def _irradiance(u, code, width, shift, blur):
     """Compiled twin of ``Pattern.irradiance`` with blur (code 0: all lit, 1 stripes, 2 sine)."""
     if code == 0:
@@ -63,10 +72,9 @@ def _irradiance(u, code, width, shift, blur):
         return 0.5 * (1.0 + damp * math.cos(math.pi * phase / width))
     if blur == 0.0:
         return 1.0 if phase < width else 0.0
-    reach = int(math.ceil(6.0 * blur / (2.0 * width))) + 1
     z = math.sqrt(0.5) / blur
     total = 0.0
-    for m in range(-reach, reach + 1):
+    for m in range(*_near_edges(phase, width, z)):
         rise, fall = z * (phase - 2.0 * width * m), z * (phase - 2.0 * width * m - width)
         if rise < -6.0 or fall > 6.0:
             continue  # both erf are +-1 in double precision: the term is exactly 0
@@ -86,10 +94,9 @@ def _irradiance_slope(u, code, width, shift, blur):
     if code == 2:
         damp = math.exp(-0.5 * (math.pi * blur / width) ** 2)
         return -0.5 * damp * (math.pi / width) ** 2 * blur * math.cos(math.pi * phase / width)
-    reach = int(math.ceil(6.0 * blur / (2.0 * width))) + 1
     z = math.sqrt(0.5) / blur
     total = 0.0
-    for m in range(-reach, reach + 1):
+    for m in range(*_near_edges(phase, width, z)):
         a = phase - 2.0 * width * m
         b = a - width
         # an edge over 6 / z away adds below 1e-15 of a near one's
