@@ -117,7 +117,7 @@ def main(argv=None):
 
     to_ours = t_ours * (n_ours / TARGET) ** 2
     to_mi = t_mi * (n_mi / TARGET) ** 2
-    print(f"milk-a tank, I_1..I_6, noise over rows 10-49, columns 0-19 (2 threads each)")
+    print("milk-a tank, I_1..I_6, noise over rows 10-49, columns 0-19 (2 threads each)")
     print(f"scatterscope render_slab, {args.pilot_photons:.0e} photons: {t_ours:.2f} s (median of {args.repeats}), "
           "noise " + " ".join(f"{v:.4f}" for v in n_ours))
     print(f"Mitsuba 3 volpath llvm_ad_mono, {args.pilot_spp} spp x 7 renders: {t_mi:.2f} s (median of 2), "
