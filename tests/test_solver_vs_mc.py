@@ -72,7 +72,7 @@ def test_patterned_beam_matches_monte_carlo(tank, pattern):
 
 def test_patterns_rendered_together_match_one_by_one():
     """``render_patterns`` (one recursion for all) against ``render_bounces`` per pattern."""
-    from scatterscope.transport.solver import render_patterns
+    from scatterscope.transport import render_patterns
 
     geo = Geometry((0, 0, 40, 30), ((0.0, 5.0), (0.0, 25.0)), 15.0)
     patterns = [Pattern(4, 0.0), Pattern(4, 1.5, blur=0.3), None]

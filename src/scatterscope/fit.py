@@ -28,8 +28,7 @@ import numpy as np
 from scipy import optimize
 
 from .separate import footprint_response, separate
-from .transport import render_bounces
-from .transport.solver import render_patterns
+from .transport import render_bounces, render_patterns
 from .transport.paths import trace_paths
 from .transport.slab import render_slab
 
