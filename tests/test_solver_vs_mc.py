@@ -70,9 +70,12 @@ def test_patterned_beam_matches_monte_carlo(tank, pattern):
         np.testing.assert_array_equal(np.flatnonzero(lit_rows)[:5], [12, 13, 14, 15, 20])
 
 
-def test_patterns_rendered_together_match_one_by_one():
-    """``render_patterns`` (one recursion for all) against ``render_bounces`` per pattern."""
-    from scatterscope.transport import render_patterns
+@pytest.mark.parametrize("batch_cells", [1 << 20, 160_000])  # all three in one recursion; two, then one
+def test_patterns_rendered_together_match_one_by_one(batch_cells, monkeypatch):
+    """``render_patterns`` (recursions of several patterns) against ``render_bounces`` per pattern."""
+    from scatterscope.transport import render_patterns, solver
+
+    monkeypatch.setattr(solver, "BATCH_CELLS", batch_cells)
 
     geo = Geometry((0, 0, 40, 30), ((0.0, 5.0), (0.0, 25.0)), 15.0)
     patterns = [Pattern(4, 0.0), Pattern(4, 1.5, blur=0.3), None]

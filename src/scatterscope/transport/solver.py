@@ -19,6 +19,7 @@ __all__ = ["Bounces", "render_bounces", "render_patterns"]
 # compiled sweep needs next; with one BLAS thread a render is 1.3-6x faster
 # (docs/benchmarks.md).
 _THREADS = ThreadpoolController()
+BATCH_CELLS = 1 << 20  # render_patterns: light-field cells (bins x pixels) of the patterns one recursion carries
 
 
 @dataclass(frozen=True, eq=False)
@@ -167,14 +168,20 @@ def render_bounces(sigma_t, geometry, *, g=0.0, bounces=8, pattern=None, phase="
 def render_patterns(sigma_t, geometry, patterns, *, g=0.0, bounces=8, phase="paper", n_angles=64, supersample=2):
     """``render_bounces(...).unit_images`` under each of ``patterns`` (``None``: all lit), ``(N, K, ny, nx)``.
 
-    One recursion carries every pattern (a leading axis of the light
-    fields): they share each sweep and each scattering product, so ``N``
-    patterns cost far less than ``N`` renders.
+    A recursion carries several patterns (a leading axis of the light
+    fields), sharing each sweep and each scattering product, as many as keep
+    a light field within ``BATCH_CELLS`` (beyond, memory is slower than the
+    renders one by one: 1.8 s against 1.5 s for 8 patterns at supersample 2
+    and 64 angles on 80 x 60; 0.14 s against 0.19 s at 1 and 32).
     """
     bounces, n_angles, s = _checked(sigma_t, bounces, n_angles, supersample)
+    fine, ph = _refined(geometry, s), PlanePhase(g, phase)
+    chunk = max(1, BATCH_CELLS // (n_angles * fine.nx * fine.ny))
+    images = []
     with _THREADS.limit(limits=1, user_api="blas"):
-        images = _render_unit(sigma_t / s, _refined(geometry, s), PlanePhase(g, phase), bounces,
-                              [_scaled(p, s) for p in patterns], n_angles, False, None)[1]
+        for i in range(0, len(patterns), chunk):
+            images += list(_render_unit(sigma_t / s, fine, ph, bounces, [_scaled(p, s) for p in patterns[i:i + chunk]],
+                                        n_angles, False, None)[1])
     return np.stack([_binned(im, s) for im in images])
 
 
