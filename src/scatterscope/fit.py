@@ -363,7 +363,7 @@ class SlabCaptureModel(CaptureModel):
 
 def _weighted(images, weights):
     """``sum_k weights[k] images[:, k]`` of ``(N, K, rows, cols)`` images (moving no axis, and no BLAS:
-    its threads would spin against the compiled kernels')."""
+    its threads would spin against the compiled kernels)."""
     return np.einsum("k,nk...->n...", weights, images)
 
 
