@@ -297,7 +297,6 @@ class SlabCaptureModel(CaptureModel):
     (``render_slab``'s ``tail``).
     """
 
-    forward_differences = True
     difference_step = 1e-3
     # the search fits the blur with the rest (its exact slope is cheap); the final steps refine it, since
     # on the search's few photons it came out 0.045-0.05 px for sharp stripes and biased the albedo by -0.014
@@ -645,30 +644,30 @@ def _jacobian(objective, theta, fit_blur=True):
     """Residual and its Jacobian in ``(sigma_t, sigma_s, g, c[, blur])``: ``c`` analytic, the rest by differences.
 
     A model that gives its images' slopes (``pattern_slopes``) has them
-    used instead, when the separation is linear (``_slope_jacobian``). Central differences, or forward ones where the model says its renders
-    are dear (``forward_differences``): with common random numbers both
-    are smooth, and the forward ones cost half the renders. Steps are
-    ``difference_step`` of ``sigma_t`` and the same in ``g`` (the model's; 1 % by default).
+    used instead, when the separation is linear (``_slope_jacobian``).
+    The differences are forward ones, half the renders of central ones (for
+    the plane at full resolution 3 sets of every pattern against 6: `make
+    demo`'s corrected fit took 20 s against 30 s, its intervals within 6 %
+    of the central ones'); a model's images are smooth in its parameters
+    (deterministic, or common random numbers), and the Gauss-Newton steps'
+    residuals are exact whatever the Jacobian's error.
+    Steps are ``difference_step`` of ``sigma_t`` and the same in ``g`` (the
+    model's; 1 % by default), 1 % of ``sigma_s`` and 0.05 px of blur.
     """
     if hasattr(objective.model, "pattern_slopes") and objective.model.estimator == "fit":
         return _slope_jacobian(objective, theta, fit_blur)
     base = objective.theta_residual(theta)
     relative = getattr(objective.model, "difference_step", 0.01)
     steps = (relative * theta[0], 0.01 * theta[1], relative, None, 0.05)[:5 if fit_blur else 4]
-    forward = getattr(objective.model, "forward_differences", False)
     cols = []
     for i, h in enumerate(steps):
         if h is None:  # c enters linearly
             models = objective.modelled(theta[0], theta[2], theta[1], theta[4])
             cols.append(np.concatenate([(np.sqrt(w) * m).ravel() for m, w in zip(models, objective.weights)]))
             continue
-        up, down = theta.copy(), theta.copy()
+        up = theta.copy()
         up[i] += h
-        if forward:
-            cols.append((objective.theta_residual(up) - base) / h)
-            continue
-        down[i] = max(down[i] - h, 0.0) if i == 4 else down[i] - h
-        cols.append((objective.theta_residual(up) - objective.theta_residual(down)) / (up[i] - down[i]))
+        cols.append((objective.theta_residual(up) - base) / h)
     return np.stack(cols, axis=1), base
 
 
