@@ -119,7 +119,7 @@ def _models(model, att, geometry, patterns, estimator, slab):
             CaptureModel(geometry, patterns, estimator, count, supersample=1, n_angles=32))
 
 
-def _decomposition(model, estimate, geometry, slab, count):
+def _decomposition(model, estimate, geometry, slab):
     """The fitted medium under full illumination: plane ``Bounces`` with light fields, or ``SlabBounces``.
 
     The slab's images are the final model's paths reweighted to the
@@ -131,7 +131,8 @@ def _decomposition(model, estimate, geometry, slab, count):
                              seed=1, lightfields=4)
         return replace(model.paths.full_illumination(estimate.sigma_t, estimate.g), unit_lightfields=fields.unit_lightfields,
                        angles=fields.angles)
-    return render_bounces(Medium(estimate.sigma_t, estimate.albedo, estimate.g), geometry, bounces=count, lightfields=True)
+    return render_bounces(Medium(estimate.sigma_t, estimate.albedo, estimate.g), geometry, bounces=model.bounces,
+                          lightfields=True)
 
 
 def _channel(single, multiple, variances, samples, geometry, patterns, estimator, blur, quantum, strict, progress,
@@ -172,7 +173,7 @@ def _channel(single, multiple, variances, samples, geometry, patterns, estimator
     grid = landscape(single, multiple, search, estimate, **blocks)
     stage("landscape")
     progress(0.9, "rendering the decomposition")
-    bounces = _decomposition(full, estimate, geometry, slab, full.bounces)
+    bounces = _decomposition(full, estimate, geometry, slab)
     stage("decomposition (Eq. 11)")
     candidates = _candidates(full, estimate, grid[0])
     stage("viewer candidates")

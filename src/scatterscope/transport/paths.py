@@ -176,17 +176,20 @@ class SlabPaths:
         if self._kept.get("single", (None,))[0] != key:
             self._kept["single"] = (key, {})
         kept = self._kept["single"][1]
-        u, _ = entry_rays(self.geometry)
+        missing = [slope for slope in (False, True)[:1 + bool(slopes)] if slope not in kept]
+        if missing:
+            u, _ = entry_rays(self.geometry)
+            lit = irradiances(u, patterns)
 
-        def closed(s, irradiance):
-            return single_scale(Medium(s, 1.0, 0.0), self.slab) / s * beam_fluences(self.geometry, s, irradiance)
+            def closed(s, irradiance):
+                return single_scale(Medium(s, 1.0, 0.0), self.slab) / s * beam_fluences(self.geometry, s, irradiance)
 
-        if False not in kept:
-            kept[False] = closed(sigma_t, irradiances(u, patterns))
-        if slopes and True not in kept:
-            h, lit = 1e-4 * sigma_t, irradiances(u, patterns)
-            kept[True] = ((closed(sigma_t + h, lit) - closed(sigma_t - h, lit)) / (2.0 * h),
-                          closed(sigma_t, irradiances(u, patterns, slope=True)))
+            if False in missing:
+                kept[False] = closed(sigma_t, lit)
+            if True in missing:
+                h = 1e-4 * sigma_t
+                kept[True] = ((closed(sigma_t + h, lit) - closed(sigma_t - h, lit)) / (2.0 * h),
+                              closed(sigma_t, irradiances(u, patterns, slope=True)))
         value = kept[False]
         if slopes:
             value = np.stack([value, kept[True][0], np.zeros_like(value), kept[True][1]])
