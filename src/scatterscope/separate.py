@@ -20,8 +20,13 @@ Estimators:
   ``P_k = IM / 2 + I1 r_k``, with ``r_k`` the lit fraction of the pixel's
   footprint under pattern ``k`` (known from the geometry). Linear in the
   samples, so noise does not bias it.
-- sinusoidal patterns separate by the first harmonic: amplitude ``I1 a / 2``
-  (``a`` the footprint's attenuation of the cosine) and mean ``(I1 + IM) / 2``.
+- sinusoids go through the same ``"fit"``, ``r_k`` the footprint's mean of
+  the cosine: the projection on the phase each pixel's rays were lit with.
+  With ``"minmax"`` they are separated phase-free by the first harmonic's
+  magnitude, amplitude ``I1 a / 2`` (``a`` the footprint's damping of the
+  cosine) and mean ``(I1 + IM) / 2``: a magnitude, biased up by noise, and
+  not linear in the images (the multiple scattering's harmonic adds to it
+  at any phase).
 
 Everything streams: an iterable of images is reduced to a few per-pixel sums.
 """
@@ -243,7 +248,9 @@ def separate(images, patterns, geometry, *, projector_black=0.0, estimator="minm
     projector_black : float
         Light in the black stripes as a fraction of white, ``b`` in ``[0, 1)``.
     estimator : {"minmax", "fit"}
-        For stripes; sinusoids always use the first harmonic.
+        ``"fit"``: the linear fit of the footprint responses (stripes and
+        sinusoids); ``"minmax"``: the paper's for stripes, the first
+        harmonic's magnitude for sinusoids (recorded as ``"harmonic"``).
     saturated : ndarray of bool, optional
         Pixels to mask (besides NaN samples).
 
@@ -259,7 +266,7 @@ def separate(images, patterns, geometry, *, projector_black=0.0, estimator="minm
     if len(kinds) != 1:
         raise ValueError(f"all patterns must be of one kind, got {sorted(kinds)}")
     variance = None
-    if kinds == {"sine"}:
+    if kinds == {"sine"} and estimator == "minmax":
         direct, global_ = _harmonic(images, len(patterns), projector_black,
                                     _cosine_attenuation(geometry, patterns[0]))
         estimator = "harmonic"
