@@ -71,16 +71,21 @@ def test_render_monte_carlo_writes_noise(tmp_path, capsys):
     assert len(json.loads((out / "render.json").read_text())["mc_relative_noise"]) == 2
 
 
-def test_existing_output_needs_force(tmp_path, capsys):
+def test_force_replaces_only_what_the_tool_wrote(tmp_path, capsys):
     cap = make_capture(tmp_path)
     out = tmp_path / "out"
     out.mkdir()
-    (out / "keep.txt").write_text("old result")
+    (out / "keep.txt").write_text("the user's own file")
     args = ["render", cap, "--sigma-t", 0.5, "--albedo", 0.8, "--g", 0.3, "--bounces", 1, "--out", out]
     code, _, err = run(capsys, *args)
     assert code == 2 and "--force" in err and (out / "keep.txt").is_file()
-    code, _, _ = run(capsys, *args, "--force")
-    assert code == 0 and not (out / "keep.txt").exists() and (out / "bounce_1.tiff").is_file()
+    code, _, err = run(capsys, *args, "--force")  # not written by scatterscope: kept, even with --force
+    assert code == 2 and "kept" in err and (out / "keep.txt").read_text() == "the user's own file"
+    fresh = tmp_path / "fresh"
+    assert run(capsys, *args[:-1], fresh)[0] == 0 and (fresh / "bounce_1.tiff").is_file()
+    (fresh / "bounce_1.tiff").write_bytes(b"stale")
+    code, _, _ = run(capsys, *args[:-1], fresh, "--force")  # its own output: replaced
+    assert code == 0 and tifffile.imread(fresh / "bounce_1.tiff").shape == (31, 42)
 
 
 @pytest.mark.parametrize("flag, value, match", [
@@ -99,12 +104,11 @@ def test_bad_medium_is_one_line_exit_2(tmp_path, capsys, flag, value, match):
 
 def test_bad_argument_types_exit_2(tmp_path, capsys):
     cap = make_capture(tmp_path)
-    with pytest.raises(SystemExit) as exc:
-        main(["render", str(cap), "--sigma-t", "abc", "--albedo", "0.8", "--g", "0"])
-    assert exc.value.code == 2
-    with pytest.raises(SystemExit) as exc:
-        main(["render", str(cap), "--sigma-t", "1", "--albedo", "0.8", "--g", "0", "--bounces", "0"])
-    assert exc.value.code == 2
+    assert main(["render", str(cap), "--sigma-t", "abc", "--albedo", "0.8", "--g", "0"]) == 2
+    assert "--sigma-t" in capsys.readouterr().err
+    assert main(["render", str(cap), "--sigma-t", "1", "--albedo", "0.8", "--g", "0", "--bounces", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "--bounces" in err and len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("edit, key", [

@@ -6,6 +6,7 @@ import pytest
 
 from scatterscope.cli import main
 from scatterscope.patterns import PatternSet
+from scatterscope.store import MARKER
 
 
 @pytest.mark.parametrize("width, shifts", [(4, 8), (4, 2), (3, 6), (5, 10)])
@@ -62,7 +63,8 @@ def test_cli_writes_pngs_and_a_matching_manifest(tmp_path, capsys):
         np.testing.assert_array_equal(img, ps.image(k))
     assert (iio.imread(out / manifest["white"]) == 255).all()
     assert (iio.imread(out / manifest["black"]) == 0).all()
-    assert sorted(p.name for p in out.iterdir()) == sorted(manifest["images"] + ["white.png", "black.png", "patterns.toml"])
+    assert sorted(p.name for p in out.iterdir()) == sorted(manifest["images"] + ["white.png", "black.png", "patterns.toml",
+                                                                          MARKER])
 
 
 @pytest.mark.parametrize("argv, match", [
@@ -76,7 +78,7 @@ def test_cli_refuses_with_one_line_and_writes_nothing(tmp_path, capsys, argv, ma
     assert match in err and len(err.strip().splitlines()) == 1 and not out.exists()
 
 
-def test_cli_bad_size_exits_2(tmp_path):
-    with pytest.raises(SystemExit) as exc:
-        main(["patterns", "--width", "4", "--shifts", "2", "--size", "1280", "--out", str(tmp_path / "p")])
-    assert exc.value.code == 2
+def test_cli_bad_size_exits_2(tmp_path, capsys):
+    assert main(["patterns", "--width", "4", "--shifts", "2", "--size", "1280", "--out", str(tmp_path / "p")]) == 2
+    err = capsys.readouterr().err
+    assert "--size" in err and len(err.strip().splitlines()) == 1

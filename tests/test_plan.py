@@ -39,4 +39,4 @@ def test_plot_draws_the_study_data(tmp_path):
 
 def test_plan_refuses_a_bad_rig(tmp_path, capsys):
     assert main(["plan", "--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3", "--blur", "-1", "--out", str(tmp_path / "p")]) == 2
-    assert "blur_px" in capsys.readouterr().err and not (tmp_path / "p").exists()
+    assert "--blur" in capsys.readouterr().err and not (tmp_path / "p").exists()

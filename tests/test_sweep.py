@@ -98,6 +98,5 @@ def test_simulate_needs_one_medium_or_slices(tmp_path, capsys):
     assert main(["simulate", "--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3", "--slice", "0.5,0.8,0.3",
                  "--out", str(tmp_path / "x")]) == 2
     assert "not both" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["simulate", "--slice", "0.5,0.8", "--out", str(tmp_path / "x")])
+    assert main(["simulate", "--slice", "0.5,0.8", "--out", str(tmp_path / "x")]) == 2
     assert "SIGMA_T,ALBEDO,G" in capsys.readouterr().err and not (tmp_path / "x").exists()

@@ -94,12 +94,13 @@ def read_png(path):
     if not chunks or chunks[0][0] != b"IHDR":
         raise PNGError("missing IHDR chunk")
     shape, dtype = _parse_header(chunks[0][1])
-    try:
-        raw = zlib.decompress(b"".join(body for kind, body in chunks if kind == b"IDAT"))
-    except zlib.error as exc:
-        raise PNGError(f"corrupt image data: {exc}") from None
     rows, bpp = shape[0], dtype.itemsize * (shape[2] if len(shape) == 3 else 1)
     stride = shape[1] * bpp
+    try:  # inflate no further than the header needs: a stream that holds more is refused, not decoded
+        raw = zlib.decompressobj().decompress(b"".join(body for kind, body in chunks if kind == b"IDAT"),
+                                              rows * (stride + 1) + 1)
+    except zlib.error as exc:
+        raise PNGError(f"corrupt image data: {exc}") from None
     if len(raw) != rows * (stride + 1):
         raise PNGError(f"image data holds {len(raw)} bytes, the header needs {rows * (stride + 1)}")
     out, bad_row = _unfilter(np.frombuffer(raw, np.uint8), rows, stride, bpp)

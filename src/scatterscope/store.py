@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
 import tempfile
@@ -10,38 +11,96 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["OutputExistsError", "output_folder", "write_tiff", "write_png", "write_toml", "write_lightfield"]
+__all__ = ["MARKER", "OutputError", "OutputExistsError", "check_output", "output_folder", "write_tiff", "write_png", "write_toml", "write_lightfield"]
 
 
-class OutputExistsError(FileExistsError):
+MARKER = ".scatterscope-output"  # in every folder output_folder makes: what --force may replace
+
+
+class OutputError(ValueError):
+    """An output folder that cannot be written as asked; the message names it."""
+
+
+class OutputExistsError(OutputError, FileExistsError):
     """The output folder exists and ``force`` was not given."""
 
 
+def _absolute(path):
+    """``path`` made absolute through its parents' links, its own name kept (``.`` and ``..`` resolved)."""
+    path = Path(path)
+    if path.name in ("", ".", ".."):
+        return path.resolve()
+    return path.parent.resolve() / path.name
+
+
+def check_output(path, *, force=False, inputs=()):
+    """Refuse an output folder that would harm an input or something scatterscope did not write.
+
+    ``path`` may not be, contain or lie inside any of ``inputs`` (also through
+    links); an existing ``path`` is replaced only with ``force``, and only when
+    it is a folder holding ``MARKER``, which ``output_folder`` writes.
+
+    Raises
+    ------
+    OutputError
+    """
+    target = _absolute(path)
+    for given in inputs:
+        source = Path(given).resolve()
+        for candidate in {target, target.resolve()}:
+            if candidate == source or source in candidate.parents:
+                raise OutputError(f"{path}: --out is or lies inside the input {given}; choose a folder outside it")
+            if candidate in source.parents:
+                raise OutputError(f"{path}: --out contains the input {given}; replacing it would delete the input")
+    for parent in reversed(target.parents):
+        if parent.exists() and not parent.is_dir():
+            raise OutputError(f"{path}: --out runs through {parent}, which is a file, not a folder")
+    if target.is_symlink():
+        raise OutputError(f"{path}: --out is a symbolic link; scatterscope replaces only folders it wrote")
+    if not target.exists():
+        return target
+    if not target.is_dir():
+        raise OutputError(f"{path}: --out is an existing file; scatterscope replaces only folders it wrote")
+    if not force:
+        raise OutputExistsError(f"{path}: output exists; use --force to replace it")
+    if not (target / MARKER).is_file():
+        raise OutputError(f"{path}: --force replaces only a folder scatterscope wrote (it holds {MARKER}); "
+                          "this one does not, and is kept")
+    return target
+
+
 @contextmanager
-def output_folder(path, *, force=False):
+def output_folder(path, *, force=False, inputs=()):
     """Yield a temporary folder that becomes ``path`` only if the block succeeds.
 
-    Nothing half-written is ever left at ``path``; an existing ``path`` is
-    replaced only with ``force``, and only after the new one is complete.
+    ``check_output`` is applied first. Nothing half-written is ever left at
+    ``path``: the temporary folder (and any parent folder made for it) is
+    removed on every exit but success, an interrupt included. An existing
+    ``path`` is replaced only after the new one is complete.
     """
-    path = Path(path)
-    if path.exists() and not force:
-        raise OutputExistsError(f"{path}: output exists; use --force to replace it")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    target = check_output(path, force=force, inputs=inputs)
+    made = [p for p in reversed(target.parents) if not p.exists()]
+    tmp = None
     try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
         yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old = None
-    if path.exists():
-        old = path.with_name(f".{path.name}.old")
-        shutil.rmtree(old, ignore_errors=True)
-        path.rename(old)
-    tmp.rename(path)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+        (tmp / MARKER).write_text(json.dumps({"format": "scatterscope-output/1", "written_by": "scatterscope"}) + "\n")
+        old = None
+        if target.exists():
+            old = target.with_name(f".{target.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            target.rename(old)
+        tmp.rename(target)
+        tmp = None
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+            for parent in reversed(made):
+                with contextlib.suppress(OSError):
+                    parent.rmdir()
 
 
 def write_tiff(path, image):

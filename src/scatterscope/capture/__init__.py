@@ -181,7 +181,13 @@ class Capture:
         return image, saturated
 
     def frames(self):
-        """Yield ``(path, image, saturated)`` for each pattern image, decoding one at a time."""
+        """Yield ``(path, image, saturated)`` for each pattern image, decoding one at a time.
+
+        The full image, when there is one, is decoded and checked first, so
+        every command that reads the images refuses a bad one alike.
+        """
+        if self.full is not None:
+            self.read(self.full)
         for path in self.images:
             yield (path, *self.read(path))
 

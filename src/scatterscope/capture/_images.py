@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from .._png import png_header, read_png
+from ..limits import LIMITS
 from ._base import CaptureError, describe
+
+logging.getLogger("tifffile").setLevel(logging.CRITICAL)  # its complaints come back as one CaptureError
 
 SAMPLE_TYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32))
 
 
 def decode(path, key):
+    """The samples of one image, its header checked first (``probe``)."""
+    probe(path, key)
     try:
         if path.suffix.lower() == ".png":
             return read_png(path)
@@ -53,6 +60,9 @@ def probe(path, key):
         shape = shape + (1,)
     if len(shape) != 3 or shape[2] not in (1, 3):
         raise CaptureError(f"{path}: {key}: shape {shape}; grey (rows, cols) or RGB (rows, cols, 3) is read")
+    if shape[0] * shape[1] > LIMITS["image_pixels"]:
+        raise CaptureError(f"{path}: {key}: {shape[1]} x {shape[0]} px is beyond the limit of "
+                           f"{LIMITS['image_pixels'] / 1e6:g} megapixels per image (docs/capture.md, Limits)")
     return shape, dtype
 
 

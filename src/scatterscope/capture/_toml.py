@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import Geometry
+from ..limits import LIMITS
 from ._base import CaptureError
 
 FORMAT = "scatterscope-capture/1"
@@ -112,10 +113,14 @@ def _geometry(r, medium, light, shape):
         r.fail("light.entry", f"must be two [x, y] number pairs, got {entry!r}")
     direction = r.number(light, "light", "direction_deg")
     try:
-        return Geometry(tuple(region), tuple(tuple(p) for p in entry), direction, shape=shape)
+        geometry = Geometry(tuple(region), tuple(tuple(p) for p in entry), direction, shape=shape)
     except ValueError as exc:
         key = "light.entry" if "entry" in str(exc) or "beam" in str(exc) else "medium.region"
         r.fail(key, str(exc))
+    if not geometry.beam_mask().any():
+        r.fail("light.direction_deg", f"rays entering along {entry} at {direction:g} deg cross no pixel of "
+                                      f"medium.region {region}: the beam misses the tank")
+    return geometry
 
 
 def _slab(r, medium, light):
@@ -137,6 +142,8 @@ def _names(r, value, key, least, kind):
         r.fail(key, f"must be a list of file names, got {value!r}")
     if len(value) < least:
         r.fail(key, f"{kind} need at least {least} images, got {len(value)}")
+    if len(value) > LIMITS["images"]:
+        r.fail(key, f"{len(value)} images are beyond the limit of {LIMITS['images']}")
     return value
 
 

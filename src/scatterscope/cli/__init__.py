@@ -6,8 +6,11 @@ import argparse
 import contextlib
 import io
 import json
+import signal
 import sys
+import threading
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -15,43 +18,55 @@ import numpy as np
 from .. import __version__
 from ..capture import CaptureError, read_capture
 from ..fit import AnalysisError
+from ..limits import LIMITS, LimitError
 from ..patterns import PatternSet
-from ..store import OutputExistsError, output_folder, write_lightfield, write_png, write_tiff, write_toml
+from ..store import OutputError, check_output, output_folder, write_lightfield, write_png, write_tiff, write_toml
 from ..report import summary_text
 from ..transport import render_bounces, render_mc
 from ..analysis import capture_slab
 from ..transport.slab import render_slab
 from . import analysis, info, lab, separation
-from ._args import UsageError, index_arg, medium_args, medium_in_px, positive_int, size
+from ._args import UsageError, count, index_arg, medium_args, medium_in_px, size
 
 DEMO_MEDIUM = {"sigma_t": 0.5, "albedo": 0.8, "g": 0.3}
 
 
+class _Parser(argparse.ArgumentParser):
+    """Argument errors as one line naming the option (``UsageError``), not a usage block."""
+
+    def error(self, message):
+        raise UsageError(f"{self.prog.removeprefix('scatterscope').strip() or 'scatterscope'}: {message}")
+
+
 def _parser():
-    p = argparse.ArgumentParser(prog="scatterscope", description="Bounce-by-bounce analysis of light scattering in translucent media.")
+    p = _Parser(prog="scatterscope", description="Bounce-by-bounce analysis of light scattering in translucent media.")
     p.add_argument("--version", action="version", version=f"scatterscope {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("render", help="render per-bounce images and light fields of the plane model for a capture's geometry")
     r.add_argument("capture", help="capture folder (with capture.toml)")
     medium_args(r)
-    r.add_argument("--bounces", type=positive_int, default=8, help="number of bounce images K (default 8)")
+    r.add_argument("--bounces", type=count("bounces"), default=8, help=f"number of bounce images K (default 8, at most {LIMITS['bounces']})")
     r.add_argument("--model", choices=("plane", "slab"), default="plane",
                    help="the paper's plane model (default) or the finite-height slab (needs medium.height_mm; Monte Carlo)")
     r.add_argument("--method", choices=("solver", "mc"), default="solver", help="plane model: deterministic solver (default) or Monte Carlo")
     index_arg(r)
     r.add_argument("--phase", choices=("paper", "flatland"), default="paper", help="in-plane phase function (default: the paper's)")
-    r.add_argument("--angles", type=positive_int, default=64, help="solver: direction bins (default 64)")
-    r.add_argument("--supersample", type=positive_int, default=2, help="solver: grid cells per pixel side (default 2)")
-    r.add_argument("--photons", type=positive_int, default=4_000_000, help="mc and slab: photons (default 4e6)")
+    r.add_argument("--angles", type=count("angles"), default=64, help=f"solver: direction bins (default 64, at most {LIMITS['angles']})")
+    r.add_argument("--supersample", type=count("supersample"), default=2,
+                   help=f"solver: grid cells per pixel side (default 2, at most {LIMITS['supersample']})")
+    r.add_argument("--photons", type=count("photons"), default=4_000_000,
+                   help=f"mc and slab: photons (default 4e6, at most {LIMITS['photons']:g})")
     r.add_argument("--seed", type=int, default=0, help="mc: random seed (default 0)")
     r.add_argument("--out", type=Path, help="output folder (default: render-<capture name>)")
     r.add_argument("--force", action="store_true", help="replace an existing output folder")
 
     pt = sub.add_parser("patterns", help="write the projector's shifted stripe (or sine) patterns as 8-bit PNG")
-    pt.add_argument("--width", type=positive_int, required=True, help="lit stripe width W in projector pixels (period 2W)")
-    pt.add_argument("--shifts", type=positive_int, required=True, help="number of shifted images over one period")
-    pt.add_argument("--size", type=size, default=(1280, 720), help="projector resolution WIDTHxHEIGHT (default 1280x720)")
+    pt.add_argument("--width", type=count("size_pixels"), required=True, help="lit stripe width W in projector pixels (period 2W)")
+    pt.add_argument("--shifts", type=count("shifts"), required=True,
+                    help=f"number of shifted images over one period (at most {LIMITS['shifts']})")
+    pt.add_argument("--size", type=size("size_pixels"), default=(1280, 720),
+                    help=f"projector resolution WIDTHxHEIGHT (default 1280x720, at most {LIMITS['size_pixels']:g} px)")
     pt.add_argument("--orientation", choices=("vertical", "horizontal"), default="vertical")
     pt.add_argument("--kind", choices=("stripes", "sine"), default="stripes")
     pt.add_argument("--out", type=Path, required=True, help="output folder")
@@ -125,7 +140,7 @@ def cmd_render(args):
     info = read_capture(args.capture, images=False)
     medium = medium_in_px(info, args.sigma_t, args.albedo, args.g)
     out = args.out or Path(f"render-{Path(args.capture).resolve().name}")
-    with output_folder(out, force=args.force) as tmp:
+    with output_folder(out, force=args.force, inputs=[info.folder]) as tmp:
         summary, _ = _render(info, medium, args, tmp)
     sums = ", ".join(f"{v:.4g}" for v in summary["bounce_sums"])
     print(f"rendered {args.bounces} bounces ({summary['model']} model, {summary['method']}, {summary['seconds']} s) "
@@ -151,16 +166,15 @@ def cmd_patterns(args):
 def cmd_demo(args):
     """Simulate the built-in milk-like capture, analyse it, and compare with the truth."""
     out = args.out
-    if out.exists() and not args.force:
-        raise OutputExistsError(f"{out}: output exists; use --force to replace it")
-    out.mkdir(parents=True, exist_ok=True)
+    check_output(out, force=args.force)
     print(f"scatterscope demo: a simulated capture of a milk-like medium (sigma_t {DEMO_MEDIUM['sigma_t']}/mm, "
           f"albedo {DEMO_MEDIUM['albedo']}, g {DEMO_MEDIUM['g']}; 80 x 60 px of 0.5 mm, 4-px stripes, 8 shifts, "
           "projector blur and black level, camera noise), analysed as a capture from the lab (a fresh install compiles first)")
     medium = [f"--{k.replace('_', '-')}={v}" for k, v in DEMO_MEDIUM.items()]
     quiet = io.StringIO()
     with contextlib.redirect_stdout(quiet):
-        lab.simulate_capture(_parser().parse_args(["simulate", *medium, "--out", str(out / "capture"), "--force"]))
+        # the capture becomes the folder itself, atomically; the analysis then goes beside it, atomically
+        lab.simulate_capture(_parser().parse_args(["simulate", *medium, "--out", str(out), "--force"]), inner="capture")
         record = analysis.run_analyze(_parser().parse_args(["analyze", str(out / "capture"), "--out", str(out / "analysis"), "--force"]))
     truth = json.loads((out / "capture" / "truth" / "truth.json").read_text())
     print(summary_text(record, truth=truth))
@@ -168,19 +182,43 @@ def cmd_demo(args):
           "(result.json, single/multiple.tiff, bounce_k.tiff, lightfield.h5)")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like SIGINT's ``KeyboardInterrupt`` so that every output folder cleans up on the way out."""
+
+
+def _terminate(signum, frame):
+    raise Terminated()
+
+
 def main(argv=None):
-    args = _parser().parse_args(argv)
     try:
-        {"render": cmd_render, "patterns": cmd_patterns, "info": info.info, "simulate": lab.simulate_capture, "plan": lab.plan_widths,
-         "separate": separation.run_separate, "analyze": analysis.run_analyze,
-         "report": analysis.run_report,
-         "demo": cmd_demo}[args.command](args)
-    except (UsageError, CaptureError, OutputExistsError) as exc:
+        args = _parser().parse_args(argv)
+    except UsageError as exc:
+        print(f"scatterscope: error: {exc}", file=sys.stderr)
+        return 2
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        with warnings.catch_warnings():
+            # the inputs are bounded (limits.py) and every refusal is the tool's own line: what NumPy
+            # still says of an overflow or an empty mean is about a value the checks already handle
+            warnings.simplefilter("ignore", RuntimeWarning)
+            {"render": cmd_render, "patterns": cmd_patterns, "info": info.info, "simulate": lab.simulate_capture,
+             "plan": lab.plan_widths, "separate": separation.run_separate, "analyze": analysis.run_analyze,
+             "report": analysis.run_report, "demo": cmd_demo}[args.command](args)
+    except (UsageError, CaptureError, OutputError, LimitError) as exc:
         print(f"scatterscope: error: {exc}", file=sys.stderr)
         return 2
     except AnalysisError as exc:
         print(f"scatterscope: cannot analyse: {exc} (--force writes the results anyway)", file=sys.stderr)
         return 3
+    except KeyboardInterrupt as exc:
+        name = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
+        print(f"scatterscope: interrupted ({name}); nothing was written", file=sys.stderr)
+        return 143 if isinstance(exc, Terminated) else 130
+    finally:
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, previous)
     return 0
 
 

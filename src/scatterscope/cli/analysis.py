@@ -10,11 +10,12 @@ import numpy as np
 
 from ..analysis import analyze
 from ..capture import read_capture
+from ..limits import LIMITS
 from ..report import build_report, result_record, summary_text
 from ..separate import Separation
 from ..store import output_folder, write_lightfield, write_tiff
 from ..viewer import viewer_arrays, write_viewer_data
-from ._args import UsageError, index_arg
+from ._args import UsageError, blur, index_arg
 from .separation import write_separation
 
 
@@ -25,7 +26,7 @@ def add_parsers(sub):
                    help="forward model: the slab when capture.toml gives medium.height_mm (default), else the paper's plane")
     a.add_argument("--estimator", choices=("fit", "minmax"), default="fit",
                    help="separation estimator (default fit: no noise bias; minmax is the paper's)")
-    a.add_argument("--blur", type=float, help="the projector's blur across the stripes, px, if known (default: fitted)")
+    a.add_argument("--blur", type=blur, help=f"the projector's blur across the stripes, px, if known (default: fitted; 0 to {LIMITS['blur']:g})")
     index_arg(a)
     a.add_argument("--no-compare", dest="compare", action="store_false",
                    help="with the slab model, skip the plane model's fit beside it (saves its time)")
@@ -95,7 +96,7 @@ def write_analysis(folder, result, record, captured):
 def run_analyze(args):
     cap = read_capture(args.capture)
     out = args.out or Path(f"analysis-{Path(args.capture).resolve().name}")
-    with output_folder(out, force=args.force) as tmp:
+    with output_folder(out, force=args.force, inputs=[cap.folder]) as tmp:
         result = analyze(cap, model=args.model, estimator=args.estimator, blur=args.blur, strict=not args.force,
                          progress=Progress(), compare=args.compare,
                          refractive_index=args.refractive_index)

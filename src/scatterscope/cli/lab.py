@@ -14,8 +14,9 @@ from ..plan import width_study
 from ..separate import ESTIMATORS
 from ..simulate import Rig, default_geometry, simulate_sweep
 from ..viz import plot_width_study
-from ..store import output_folder, write_tiff
-from ._args import UsageError, index_arg, medium_args, medium_in_px, number, pair, positive_int, size, triple
+from ..limits import LIMITS
+from ..store import check_output, output_folder, write_tiff
+from ._args import UsageError, blur, count, stripe_width, index_arg, medium_args, medium_in_px, number, pair, positive_int, size, triple
 
 
 def add_parsers(sub):
@@ -27,8 +28,8 @@ def add_parsers(sub):
     tank.add_argument("--height", type=number, help="slab: depth of the liquid, mm (medium.height_mm; default from --like)")
     tank.add_argument("--sheet", type=pair, metavar="Z0,Z1",
                       help="slab: heights between which the light enters, mm (light.sheet_mm; default the whole depth)")
-    tank.add_argument("--photons", type=positive_int, default=4_000_000,
-                      help="slab: Monte Carlo photons for all the images (default 4e6)")
+    tank.add_argument("--photons", type=count("photons"), default=4_000_000,
+                      help=f"slab: Monte Carlo photons for all the images (default 4e6, at most {LIMITS['photons']:g})")
     index_arg(tank)
     sw = sm.add_argument_group("a swept 3-D object instead of one medium (paper Sec. 4.2)")
     sw.add_argument("--slice", type=triple, action="append", metavar="SIGMA_T,ALBEDO,G",
@@ -51,8 +52,8 @@ def add_parsers(sub):
 
 def _simulate_args(p):
     g = _geometry_args(p)
-    g.add_argument("--width", type=number, help="lit stripe width along the entry, px (default 4)")
-    g.add_argument("--shifts", type=positive_int, help="pattern images over one period (default 8)")
+    g.add_argument("--width", type=stripe_width, help="lit stripe width along the entry, px (default 4; at least 0.5)")
+    g.add_argument("--shifts", type=count("shifts"), help=f"pattern images over one period (default 8, at most {LIMITS['shifts']})")
     g.add_argument("--kind", choices=("stripes", "sine"), help="pattern kind (default stripes)")
     _rig_args(p)
 
@@ -60,7 +61,8 @@ def _simulate_args(p):
 def _geometry_args(p):
     g = p.add_argument_group("capture geometry (default: an 80x60 tank of 0.5 mm pixels lit from the left, like the Mitsuba captures)")
     g.add_argument("--like", type=Path, help="copy geometry, pixel size and patterns from this capture (its capture.toml)")
-    g.add_argument("--size", type=size, default=(80, 60), help="frame WIDTHxHEIGHT in pixels (default 80x60)")
+    g.add_argument("--size", type=size("simulate_pixels"), default=(80, 60),
+                   help=f"frame WIDTHxHEIGHT in pixels (default 80x60, at most {LIMITS['simulate_pixels']:g} px)")
     g.add_argument("--pixel-size", type=number, default=0.5, help="mm per pixel (default 0.5); 0 for coefficients per pixel")
     g.add_argument("--direction", type=number, help="ray direction, degrees (0 = +x, 90 = +y; default 0)")
     return g
@@ -69,7 +71,8 @@ def _geometry_args(p):
 def _rig_args(p):
     r = p.add_argument_group("rig (each effect switchable)")
     r.add_argument("--projector-black", type=number, default=Rig.projector_black, help="light in black stripes, fraction of white (default 0.01)")
-    r.add_argument("--blur", type=number, default=Rig.blur_px, help="projector defocus, Gaussian sigma across the stripes, px (default 0.5)")
+    r.add_argument("--blur", type=blur, default=Rig.blur_px,
+                   help=f"projector defocus, Gaussian sigma across the stripes, px (default 0.5, at most {LIMITS['blur']:g})")
     r.add_argument("--peak", type=number, default=Rig.peak, help="brightest full-illumination pixel, fraction of the camera range (default 0.8; > 1 saturates)")
     r.add_argument("--bits", type=int, choices=(8, 16, 32), default=Rig.bits, help="8- or 16-bit integer, or 32-bit float TIFF (default 16)")
     r.add_argument("--full-well", type=number, default=Rig.full_well, help="electrons at full range (default 20000)")
@@ -103,6 +106,10 @@ def lab_plan(args, rig, slices=1):
         raise UsageError(f"simulate: {exc}") from None
     kind = args.kind or (like.kind if like else "stripes")
     shifts = args.shifts or (len(like.images) if like else 8)
+    if shifts < (3 if kind == "sine" else 2):
+        raise UsageError(f"simulate: --shifts {shifts}: {kind} need at least {3 if kind == 'sine' else 2} images per period")
+    if not geometry.beam_mask().any():
+        raise UsageError(f"simulate: rays at --direction {geometry.direction_deg:g} deg cross no pixel of the tank")
     stem = "stripe" if kind == "stripes" else "sine"
     prefix = [f"s{i:02d}_" for i in range(slices)] if slices > 1 else [""]
     sets = [(tuple(args.out / f"{p}{stem}_{k:02d}.tiff" for k in range(shifts)), args.out / f"{p}full.tiff") for p in prefix]
@@ -112,7 +119,7 @@ def lab_plan(args, rig, slices=1):
         camera_black=rig.camera_black, saturation=None if rig.bits == 32 else rig.range,
         projector_black=rig.projector_black, height_mm=_given(args, "height", like, "height_mm"),
         sheet_mm=_given(args, "sheet", like, "sheet_mm"), kind=kind,
-        width_px=args.width or (like.width_px if like else 4.0),
+        width_px=args.width if args.width is not None else (like.width_px if like else 4.0),
         images=sets[0][0], full=sets[0][1], source="patterns" if sweep is None else "sweep", sweep=sweep)
 
 
@@ -184,7 +191,13 @@ def _medium_record(medium, per_unit):
             **{f"{name}_per_px": getattr(medium, name) for name in ("sigma_t", "sigma_s", "sigma_a")}}
 
 
+def _inputs(args):
+    """The capture folder of ``--like``, which no output may touch."""
+    return [] if args.like is None else [args.like.parent if args.like.suffix == ".toml" else args.like]
+
+
 def plan_widths(args):
+    check_output(args.out, force=args.force, inputs=_inputs(args))
     rig = _rig(args)
     plan = lab_plan(args, rig)
     medium = medium_in_px(plan, args.sigma_t, args.albedo, args.g)
@@ -193,7 +206,7 @@ def plan_widths(args):
         study = width_study(medium, plan.geometry, rig, args.widths, estimator=args.estimator)
     except ValueError as exc:
         raise UsageError(f"plan: {exc}") from None
-    with output_folder(args.out, force=args.force) as tmp:
+    with output_folder(args.out, force=args.force, inputs=_inputs(args)) as tmp:
         plot_width_study(study, tmp / "width_study", blur=rig.blur_px)
         record = {"format": "scatterscope-plan/1", "unit": plan.unit, "sigma_t": args.sigma_t, "albedo": args.albedo,
                   "g": args.g, "rig": asdict(rig), "estimator": args.estimator,
@@ -223,9 +236,12 @@ def _media(args):
     return args.slice or [(args.sigma_t, args.albedo, args.g)]
 
 
-def simulate_capture(args):
+def simulate_capture(args, inner=None):
+    """``scatterscope simulate``; with ``inner`` the capture is written to ``--out/inner`` inside a new ``--out``."""
     rig = _rig(args)
     values = _media(args)
+    inputs = _inputs(args)
+    check_output(args.out, force=args.force, inputs=inputs)
     plan = lab_plan(args, rig, slices=len(values))
     media = [medium_in_px(plan, *v) for v in values]
     slab = _tank(args, plan)
@@ -235,8 +251,11 @@ def simulate_capture(args):
                               slab=slab, photons=args.photons)
     except ValueError as exc:
         raise UsageError(f"simulate: {exc}") from None
-    with output_folder(args.out, force=args.force) as tmp:
-        write_simulation(tmp, plan, sims, media, rig, seconds=time.perf_counter() - start, slab=slab, photons=args.photons)
+    with output_folder(args.out, force=args.force, inputs=inputs) as tmp:
+        if inner is not None:
+            (tmp / inner).mkdir()
+        write_simulation(tmp if inner is None else tmp / inner, plan, sims, media, rig,
+                         seconds=time.perf_counter() - start, slab=slab, photons=args.photons)
     where = f" at {len(sims)} cross-sections" if len(sims) > 1 else ""
     print(f"simulated {len(sims[0].frames)} {plan.kind} images{where} ({sims[0].bounces.shape[0]} bounces, "
           f"scale {sims[0].scale:.4g} DN per unit light) into {args.out}; truth in {args.out / 'truth'}")

@@ -52,7 +52,7 @@ def run_separate(args):
     cap = read_capture(args.capture)
     out = args.out or Path(f"separate-{Path(args.capture).resolve().name}")
     start = time.perf_counter()
-    with output_folder(out, force=args.force) as tmp:
+    with output_folder(out, force=args.force, inputs=[cap.folder]) as tmp:
         seps = [separate((image for _, image, _ in part.frames()), part.patterns(), part.geometry,
                          projector_black=cap.projector_black, estimator=args.estimator) for _, part in cap.slices()]
         if cap.sweep is None:

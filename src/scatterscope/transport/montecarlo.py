@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from ..limits import check_memory
 from ..phase import PlanePhase
 from .raster import box_span, deposit
 
@@ -233,6 +234,7 @@ def render_mc(medium, geometry, *, bounces=8, pattern=None, phase="paper", photo
     per_batch = int(photons) // int(batches)
     (ex, ey), (tx, ty) = geometry.local_entry()
     code = (0, 0.0, 0.0) if pattern is None else (pattern.code, pattern.width, pattern.shift)
+    check_memory(8 * int(batches) * int(bounces) * geometry.ny * geometry.nx, "the Monte Carlo's tallies")
     out = np.zeros((int(batches), int(bounces), geometry.ny, geometry.nx))
     counts = np.zeros(int(batches), np.int64)
     seeds = np.random.SeedSequence(int(seed)).generate_state(int(batches), dtype=np.uint64)

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import get_num_threads, njit, prange
 
+from ..limits import check_memory
 from ..medium import Medium
 from ..phase import henyey_greenstein
 from .montecarlo import _uniform
@@ -208,6 +209,8 @@ class SlabPaths:
         """
         geometry, columns = self.geometry, 4 if slopes else 1
         groups = self.batches if per_batch else min(self.batches, get_num_threads())
+        check_memory(8 * groups * self.bounces * geometry.ny * geometry.nx * len(patterns) * columns,
+                     "the reweighted images")
         out = np.zeros((groups, self.bounces, geometry.ny * geometry.nx, len(patterns), columns))
         for run, (lit, slope) in zip(self.runs, self._lit(patterns, slopes)):
             starts = np.linspace(0, self.batches, groups + 1).astype(np.int64) * run.per_batch
@@ -235,6 +238,7 @@ def _run(sigma_t, geometry, slab, g, bounces, photons, seeds, batches, first):
     (ex, ey), (tx, ty) = geometry.local_entry()
     z0, z1 = slab.band
     n = per_batch * batches
+    check_memory(n * (20 * bounces + 8), "the kept paths")
     run = _Run(np.empty((n, bounces), np.int32), np.empty((n, bounces), np.float32), np.empty((n, bounces), np.float32),
                np.empty((n, bounces), np.float32), np.empty((n, bounces), np.float32), np.empty(n), per_batch, first)
     wx, wy = geometry.direction

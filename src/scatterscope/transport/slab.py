@@ -35,6 +35,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit, prange
 
+from ..limits import check_memory
 from ..medium import Medium
 from ..phase import henyey_greenstein
 from .beam import beam_fluence
@@ -275,6 +276,8 @@ def _tally(sigma_t, geometry, slab, g, bounces, table, photons, seeds, batches, 
     (ex, ey), (tx, ty) = geometry.local_entry()
     z0, z1 = slab.band
     w0 = geometry.beam_width * (z1 - z0) / per_batch
+    cells = batches * geometry.ny * geometry.nx
+    check_memory(8 * cells * (len(table) * bounces + n_fields * int(n_angles)), "the slab's Monte Carlo tallies")
     out = np.zeros((batches, len(table), bounces, geometry.ny, geometry.nx))
     fields = np.zeros((batches, n_fields, int(n_angles), geometry.ny, geometry.nx) if n_fields > 0 else (batches, 0, 1, 1, 1))
     wx, wy = geometry.direction

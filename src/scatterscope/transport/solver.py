@@ -9,6 +9,7 @@ import numpy as np
 from threadpoolctl import ThreadpoolController
 
 from ..geometry import Geometry
+from ..limits import check_memory
 from ..phase import PlanePhase
 from .beam import beam_fluences, entry_rays, irradiances
 from .sweep import propagate
@@ -221,6 +222,9 @@ def _render_unit(sigma_t, geometry, ph, bounces, patterns, n_angles, lightfields
     beam = beam_fluences(geometry, sigma_t, irradiances(entry_rays(geometry)[0], patterns))
     scatter = scatter_matrix(ph, n_angles)
     n, shape = len(patterns), beam.shape[1:]
+    cells = n * math.prod(shape)
+    # the images, the light fields kept, and three fields of the recursion in flight
+    check_memory(cells * (8 * bounces + 4 * n_angles * ((bounces if lightfields else 0) + 3)), "the solver's light fields")
     images = np.empty((n, bounces) + shape)
     images[:, 0] = ph.camera * beam
     fields = np.empty((n, bounces, n_angles) + shape, np.float32) if lightfields else None
