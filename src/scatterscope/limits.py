@@ -22,7 +22,7 @@ LIMITS = {
     "angles": 1024,  # --angles: direction bins of the plane solver
     "supersample": 16,  # --supersample: solver cells per pixel side
     "shifts": 256,  # --shifts: pattern images over one period
-    "photons": 500_000_000,  # --photons: a few minutes of Monte Carlo on two cores
+    "photons": 100_000_000,  # --photons: 1.5 min of render --method mc, 7 of simulate --model slab (2 cores)
     "blur": 100.0,  # --blur, px: beyond a few periods the stripes are washed out
     "sigma_t_px": 20.0,  # extinction per pixel: beyond it the beam dies within 1/20 px of the entry
     "g": 0.99,  # |g|: the phase function's tables resolve lobes down to about 1 degree
