@@ -1,3 +1,4 @@
+import os
 from pathlib import Path
 
 import pytest
@@ -13,11 +14,18 @@ def tank():
     return Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), 0.0)
 
 
+def skip_or_fail(reason):
+    """Skip a check whose prerequisite is missing, saying why; under CI (``CI`` set) fail the run instead."""
+    if os.environ.get("CI"):
+        pytest.fail(f"{reason} (CI is set: a check that cannot run is a failure)", pytrace=False)
+    pytest.skip(reason)
+
+
 @pytest.fixture
 def mitsuba():
     folder = SHARED / "data" / "mitsuba"
     if not folder.is_dir():
-        pytest.skip(f"SHARED DATA MISSING: {folder} not found; these checks did not run")
+        skip_or_fail(f"SHARED DATA MISSING: {folder} not found; these checks did not run")
     return folder
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import analysed_milk
+from conftest import analysed_milk, skip_or_fail
 
 from scatterscope import Geometry, Pattern
 from scatterscope.fit import CaptureModel, separated_components
@@ -57,9 +57,12 @@ def test_viewer_is_self_contained(analysis):
 
 def _browser():
     if CHROMIUM is None:
-        pytest.skip("NO CHROMIUM: the viewer's browser test did not run (install Debian's chromium; .ci/run does)")
-    playwright = pytest.importorskip("playwright.sync_api", reason="NO PLAYWRIGHT: the viewer's browser test did not run")
-    return playwright.sync_playwright()
+        skip_or_fail("NO CHROMIUM: the viewer's browser test did not run (install Debian's chromium; .ci/run does)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        skip_or_fail("NO PLAYWRIGHT: the viewer's browser test did not run (pip install -e '.[test]')")
+    return sync_playwright()
 
 
 def _check_state(page, data, px_per_unit):

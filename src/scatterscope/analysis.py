@@ -166,7 +166,7 @@ def _channel(single, multiple, variances, samples, geometry, patterns, estimator
                              search=search, progress=progress, **blocks)
     if estimate.sigma_s >= 0.999 * estimate.sigma_t:
         diagnostics.append(f"sigma_s reached its bound sigma_t (albedo {estimate.albedo:.4f}): the fit wants a medium that absorbs nothing")
-    if abs(estimate.g) >= 0.949:
+    if estimate.at_bound("g"):
         diagnostics.append(f"g reached its bound ({estimate.g:.3f})")
     stage("corrected fit")
     progress(0.85, "mapping the fit landscape")

@@ -170,6 +170,46 @@ def _covariance(jac, res, n_params):
         return np.linalg.pinv(jac.T @ jac) * float(res @ res) / dof
 
 
+def newey_west_lag(n):
+    """Newey & West's (1994) bandwidth for ``n`` correlated samples along one axis: ``floor(4 (n/100)^(2/9))``."""
+    return int(4.0 * (n / 100.0) ** (2.0 / 9.0))
+
+
+def spatial_covariance(jac, res, shapes):
+    """The sandwich covariance ``B M B`` of a least-squares fit whose residuals are correlated in space.
+
+    ``B = (J^T J)^-1``; ``M`` sums the scores ``J_i r_i`` of every pair of
+    cells within ``L`` cells of each other on the same image, weighted by
+    the product of Bartlett kernels ``(1 - |dy|/(L+1)) (1 - |dx|/(L+1))``
+    (positive semi-definite; a spatial HAC estimator, Conley 1999), with
+    ``L = newey_west_lag`` of the grid's side. ``jac`` and ``res`` hold the
+    images one after another, each raveled on its grid of ``shapes``. With
+    independent residuals it is ``s^2 (J^T J)^-1`` in expectation; with
+    residuals correlated over a few cells (model error has structure) it
+    widens the intervals by what that correlation costs, where
+    ``_covariance`` would count every cell as independent.
+    """
+    jac = np.asarray(jac)
+    p = jac.shape[1]
+    meat, start = np.zeros((p, p)), 0
+    for shape in shapes:
+        n = int(np.prod(shape))
+        scores = (jac[start:start + n] * res[start:start + n, None]).reshape(tuple(shape) + (p,))
+        start += n
+        lag_y, lag_x = (newey_west_lag(side) for side in shape)
+        for dy in range(-lag_y, lag_y + 1):
+            for dx in range(-lag_x, lag_x + 1):
+                weight = (1.0 - abs(dy) / (lag_y + 1)) * (1.0 - abs(dx) / (lag_x + 1))
+                a = scores[max(dy, 0):shape[0] + min(dy, 0), max(dx, 0):shape[1] + min(dx, 0)]
+                b = scores[max(-dy, 0):shape[0] + min(-dy, 0), max(-dx, 0):shape[1] + min(-dx, 0)]
+                meat += weight * np.einsum("yxp,yxq->pq", a, b)
+    used = np.count_nonzero(np.any(jac != 0.0, axis=1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        bread = np.linalg.pinv(jac.T @ jac)
+    return bread @ meat @ bread * used / max(used - p, 1)
+
+
 MODEL_ERROR = 0.02  # the forward model's relative error budget (docs/model.md measures 0.4-2.4 % for the slab)
 
 
@@ -190,6 +230,7 @@ def fit_weights(image, variance=None, relative_floor=0.02):
 
 
 PARAMS = ("sigma_t", "sigma_s", "g", "c", "blur")
+G_BOUND = 0.95  # |g| of every fit: beyond it the HG lobe is narrower than the models' angular resolution
 
 
 @dataclass(frozen=True)
@@ -198,8 +239,9 @@ class Estimate:
 
     ``cov`` is the covariance of ``(sigma_t, sigma_s, g, c, blur)`` (NaN
     where not estimated; ``blur`` is the projector's, px along the entry).
-    The residuals are correlated between pixels, so the intervals are a
-    lower bound on the true uncertainty.
+    ``fit_corrected`` makes it the sandwich covariance of the spatially
+    correlated residuals (``spatial_covariance``) plus, for a Monte Carlo
+    model, its own noise (``_model_noise``).
     """
 
     sigma_t: float
@@ -219,8 +261,32 @@ class Estimate:
     def sigma_a(self):
         return self.sigma_t - self.sigma_s
 
+    def bounds(self, name):
+        """The physical range of a parameter (``sigma_s`` and ``sigma_a`` within ``[0, sigma_t]``)."""
+        if name == "g":
+            return (-G_BOUND, G_BOUND)
+        if name == "albedo":
+            return (0.0, 1.0)
+        return (0.0, self.sigma_t if name in ("sigma_s", "sigma_a") else math.inf)
+
+    def at_bound(self, name, tol=1e-3):
+        """Whether the estimate of ``name`` lies on (within ``tol``, relative to its range or value) a bound."""
+        lo, hi = self.bounds(name)
+        value = getattr(self, name)
+        span = hi - lo if math.isfinite(hi) else max(abs(value), 1e-300)
+        return bool(value - lo <= tol * span or hi - value <= tol * span)
+
     def interval(self, name):
-        """95 % interval of a parameter of ``PARAMS``, ``sigma_a`` or ``albedo`` (delta method)."""
+        """95 % interval of a parameter of ``PARAMS``, ``sigma_a`` or ``albedo`` (delta method), within its ``bounds``.
+
+        An estimate on a bound (``at_bound``) gets the one-sided part inside the range: the delta method's
+        symmetric interval would cross the bound.
+        """
+        lo, hi = self._symmetric(name)
+        bottom, top = self.bounds(name)
+        return (max(lo, bottom), min(hi, top))
+
+    def _symmetric(self, name):
         grad = np.zeros(5)
         if name in PARAMS:
             grad[PARAMS.index(name)] = 1.0
@@ -366,6 +432,20 @@ def _weighted(images, weights):
     return np.einsum("k,nk...->n...", weights, images)
 
 
+def _residual_covariance(jac, res, shapes):
+    """``spatial_covariance``, never below ``_covariance`` (independent residuals) in any direction.
+
+    ``iid + E`` with ``E`` the positive part of ``spatial - iid`` bounds both
+    from above: a HAC estimate from a few hundred cells can come out below
+    the independent one by chance (or by residuals anticorrelated between
+    neighbours), and an interval narrower than independent noise allows
+    would claim more than the data hold.
+    """
+    iid = _covariance(jac, res, jac.shape[1])
+    values, vectors = np.linalg.eigh(spatial_covariance(jac, res, shapes) - iid)
+    return iid + (vectors * np.maximum(values, 0.0)) @ vectors.T
+
+
 def _model_noise(objective, theta, jac):
     """Covariance of the parameters from the model's own Monte Carlo noise, or ``None`` for a deterministic model.
 
@@ -411,10 +491,11 @@ class _Blocks:
 
     def __init__(self, weight, size):
         rows, cols = np.indices(weight.shape)
-        labels = (rows // size) * (-(-weight.shape[1] // size)) + cols // size
+        self.shape = (-(-weight.shape[0] // size), -(-weight.shape[1] // size))
+        labels = (rows // size) * self.shape[1] + cols // size
         self.labels = np.where(weight > 0, labels, -1).ravel()
         self.used = self.labels >= 0
-        self.count = np.bincount(self.labels[self.used], minlength=labels.max() + 1)
+        self.count = np.bincount(self.labels[self.used], minlength=self.shape[0] * self.shape[1])
 
     def mean(self, image, power=1):
         """Block means of ``image`` (``power=2``: the variance of a block mean of independent pixels)."""
@@ -445,6 +526,11 @@ class _Objective:
             self.weights = tuple(np.where(b.count > 0, fit_weights(d, v), 0.0) for b, d, v in zip(self.blocks, binned, spread))
             single, multiple = binned
         self.data = (single, multiple)
+
+    @property
+    def shapes(self):
+        """The grid each part of the residual is raveled on: block grids, or the images'."""
+        return [b.shape for b in self.blocks] if self.blocks is not None else [d.shape for d in self.data]
 
     def reduce(self, images):
         """The modelled ``(I1, IM)`` (or slopes of them, a trailing axis) as the data are compared."""
@@ -505,7 +591,8 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     objective = dict(weights=weights, variances=variances, block=block)
     search = search or model
     free_blur = search_blur or (fit_blur and getattr(model, "search_blur", False))
-    sigma_t, sigma_s, g, blur = _search(_Objective(search, single, multiple, blur, **objective), start, free_blur)
+    sigma_t, sigma_s, g, blur = _search(_Objective(search, single, multiple, blur, **objective), start, free_blur,
+                                        scan=search_blur and free_blur)
     if hasattr(model, "anchor") and model is not search:
         model.anchor(sigma_t, g)
     if progress:
@@ -515,23 +602,29 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
     theta, jac, res = _gauss_newton(fine, theta, fit_blur, steps=0 if model is search else 3)
     cov = np.full((5, 5), np.nan)
-    cov[:jac.shape[1], :jac.shape[1]] = _covariance(jac, res, jac.shape[1])
+    cov[:jac.shape[1], :jac.shape[1]] = _residual_covariance(jac, res, fine.shapes)
     noise = _model_noise(fine, theta, jac)
     if noise is not None:
         cov[:jac.shape[1], :jac.shape[1]] += noise
     return Estimate(*(float(v) for v in theta[:4]), _relative_rms(res, fine), model.bounces, float(theta[4]), cov)
 
 
-def _search(coarse, start, search_blur, moves=3):
+def _search(coarse, start, search_blur, moves=3, scan=False):
     """Levenberg-Marquardt over ``(log sigma_t, albedo, g[, blur])``, ``c`` optimal inside: ``(sigma_t, sigma_s, g, blur)``.
 
     A model of reweighted paths (with ``anchor``) is re-anchored where it
     ends until it ends ``near`` its anchor (at most ``moves`` times): the
-    reweighting's noise grows with the distance from the anchor.
+    reweighting's noise grows with the distance from the anchor. With
+    ``scan`` (a blur nothing has measured) the search starts from
+    ``_blur_scan``.
     """
     x = np.array([math.log(start.sigma_t), min(max(start.albedo, 1e-3), 1.0), float(np.clip(start.g, -0.9, 0.9)),
                   coarse.blur])
     anchored = hasattr(coarse.model, "anchor")
+    if scan:
+        if anchored:
+            coarse.model.anchor(math.exp(x[0]), x[2])
+        x[1], x[3] = _blur_scan(coarse, math.exp(x[0]), x[2])
     for _ in range(moves if anchored else 1):
         if anchored and not coarse.model.near(math.exp(x[0]), x[2]):
             coarse.model.anchor(math.exp(x[0]), x[2])
@@ -539,6 +632,26 @@ def _search(coarse, start, search_blur, moves=3):
         if not anchored or coarse.model.near(math.exp(x[0]), x[2]):
             break
     return math.exp(x[0]), math.exp(x[0]) * float(x[1]), float(x[2]), float(x[3])
+
+
+def _blur_scan(objective, sigma_t, g, count=6):
+    """The ``(albedo, blur)`` to start a search from, over a grid of blurs up to the stripe width.
+
+    At zero blur the misfit's slope in the blur vanishes (blurring an edge
+    moves a pixel's mean at second order), so a search started there stays
+    there; and the blur trades against the albedo (both move light from
+    ``I1`` to ``IM``), so each blur of the grid gets its best albedo.
+    """
+    def misfit(albedo, blur):
+        return float(np.sum(objective.at(sigma_t, g, albedo * sigma_t, blur)[1] ** 2))
+
+    best = None
+    for blur in np.linspace(0.0, objective.model.patterns[0].width, count + 1)[:-1]:
+        found = optimize.minimize_scalar(misfit, bounds=(1e-3, 1.0), args=(blur,), method="bounded",
+                                         options={"xatol": 1e-3})
+        if best is None or found.fun < best[0]:
+            best = (found.fun, float(found.x), float(blur))
+    return best[1], best[2]
 
 
 def _levenberg_marquardt(objective, x, fit_blur):
@@ -569,7 +682,7 @@ def _levenberg_marquardt(objective, x, fit_blur):
 
     slopes = hasattr(objective.model, "pattern_slopes") and objective.model.estimator == "fit"
     result = optimize.least_squares(residual, x[:free], jac=exact if slopes else "2-point",
-                                    bounds=([-np.inf, 1e-6, -0.95, 0.0][:free], [np.inf, 1.0, 0.95, top][:free]),
+                                    bounds=([-np.inf, 1e-6, -G_BOUND, 0.0][:free], [np.inf, 1.0, G_BOUND, top][:free]),
                                     diff_step=1e-4, x_scale=[0.01, 0.01, 0.01, 0.1][:free], xtol=1e-4, ftol=1e-4,
                                     max_nfev=60)
     return np.concatenate([result.x, x[free:]])
@@ -602,7 +715,7 @@ def landscape(single, multiple, model, estimate, n_g=9, n_s=21, weights=None, va
     at the best scale ``c``, relative to its minimum on the grid.
     """
     objective = _Objective(model, single, multiple, estimate.blur, weights, variances, block)
-    g = np.clip(estimate.g + np.linspace(-0.15, 0.15, n_g), -0.95, 0.95)
+    g = np.clip(estimate.g + np.linspace(-0.15, 0.15, n_g), -G_BOUND, G_BOUND)
     sigma_s = np.linspace(0.7, min(1.3, estimate.sigma_t / estimate.sigma_s), n_s) * estimate.sigma_s
     misfit = np.array([[float(np.sum(objective.at(estimate.sigma_t, gi, si, estimate.blur)[1] ** 2)) for si in sigma_s]
                        for gi in g])
@@ -625,11 +738,11 @@ def separated_components(model, sigma_t, g, blur=0.0):
 
 
 def _bounded(theta):
-    """Keep ``0 < sigma_s <= sigma_t``, ``|g| <= 0.95`` and ``blur >= 0``."""
+    """Keep ``0 < sigma_s <= sigma_t``, ``|g| <= G_BOUND`` and ``blur >= 0``."""
     theta = theta.copy()
     theta[0] = max(theta[0], 1e-9)
     theta[1] = min(max(theta[1], 1e-9), theta[0])
-    theta[2] = float(np.clip(theta[2], -0.95, 0.95))
+    theta[2] = float(np.clip(theta[2], -G_BOUND, G_BOUND))
     theta[4] = max(theta[4], 0.0)
     return theta
 
@@ -763,7 +876,7 @@ def fit_naive(single, multiple, sigma_t, model, weights=None):
                                      options={"xatol": 1e-6 * sigma_t})
         return float(r.fun), float(r.x), a
 
-    best = optimize.minimize_scalar(lambda g: inner(g)[0], bounds=(-0.9, 0.95), method="bounded",
+    best = optimize.minimize_scalar(lambda g: inner(g)[0], bounds=(-0.9, G_BOUND), method="bounded",
                                     options={"xatol": 1e-3})
     fun, sigma_s, a = inner(best.x)
     n = int(np.count_nonzero(wm))

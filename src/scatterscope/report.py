@@ -22,6 +22,7 @@ def _estimate_record(estimate, px_per_unit, intervals=True):
     if intervals:
         out["intervals_95"] = {name: [_in_unit(name, v, px_per_unit) for v in estimate.interval(name)]
                                for name in PARAMETERS + ("c",)}
+        out["at_bound"] = [name for name in PARAMETERS if estimate.at_bound(name)]
     out["residual"] = estimate.residual
     return out
 

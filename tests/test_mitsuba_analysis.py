@@ -1,0 +1,36 @@
+"""``scatterscope analyze`` of the independent Mitsuba 3 captures, end to end, against their truth.
+
+The targets are the project's (docs/analysis.md): ``sigma_t`` within 1 %,
+the albedo within 0.01 and ``g`` within 0.02 of ``truth/truth.json``, and
+the truth inside every 95 % interval. The captures were rendered by
+another renderer (Mitsuba 3's volumetric path tracer) with their own
+noise, so none of this repeats the project's own arithmetic.
+"""
+
+import json
+
+import pytest
+
+from scatterscope.cli import main
+
+OUTPUTS = {"result.json", "report.html", "viewer.html", "viewer.h5", "single.tiff", "multiple.tiff", "lightfield.h5",
+           "capture_image.tiff", "bounce_1.tiff", "figures"}
+
+
+@pytest.mark.parametrize("case", ["milk-a", "milk-b", "milk-sine"])
+def test_analyze_recovers_the_mitsuba_medium(mitsuba, tmp_path, capsys, case):
+    out = tmp_path / case
+    assert main(["analyze", str(mitsuba / case), "--out", str(out)]) == 0
+    assert OUTPUTS <= {p.name for p in out.iterdir()}
+    record = json.loads((out / "result.json").read_text())
+    truth = json.loads((mitsuba / case / "truth" / "truth.json").read_text())
+    assert record["unit"] == "1/mm" and record["model"] == "slab"
+    channel = record["channels"][0]
+    want = {"sigma_t": truth["sigma_t_per_mm"], "albedo": truth["albedo"], "g": truth["g"]}
+    assert channel["sigma_t"] == pytest.approx(want["sigma_t"], rel=0.01)
+    assert channel["albedo"] == pytest.approx(want["albedo"], abs=0.01)
+    assert channel["g"] == pytest.approx(want["g"], abs=0.02)
+    for name, value in want.items():
+        lo, hi = channel["intervals_95"][name]
+        assert lo <= value <= hi, f"{case}: the truth {name} = {value} lies outside [{lo}, {hi}]"
+    assert channel["at_bound"] == [] and channel["diagnostics"] == []
