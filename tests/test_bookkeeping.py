@@ -35,9 +35,18 @@ def test_bounce_k_scales_as_sigma_s_to_the_k(tank):
     hi = render_mc(Medium(0.25, 0.8, 0.3), tank, bounces=4, photons=50_000, seed=3)
     for k in range(4):
         np.testing.assert_allclose(hi.images[k], lo.images[k] * 2.0 ** (k + 1), rtol=1e-10)
+
+
+def test_solver_weighting_matches_the_monte_carlo_at_two_albedos(tank):
+    # the solver renders once at sigma_s = 1 and weights the bounces (Eq. 11); the Monte Carlo weights
+    # every collision by the albedo. Bounce sums agree within the solver's 3 % (docs/validation.md) plus
+    # four of the Monte Carlo's standard errors, at both albedos.
     b = render_bounces(0.25, tank, g=0.3, bounces=4)
-    for k in range(4):
-        np.testing.assert_allclose(b.images(0.2)[k], b.unit_images[k] * 0.2 ** (k + 1))
+    for albedo in (0.4, 0.8):
+        mc = render_mc(Medium(0.25, albedo, 0.3), tank, bounces=4, photons=400_000, seed=5)
+        ours, theirs = b.images(0.25 * albedo).sum(axis=(1, 2)), mc.images.sum(axis=(1, 2))
+        noise = np.sqrt((mc.stderr**2).sum(axis=(1, 2)))
+        assert np.all(np.abs(ours - theirs) <= 0.03 * theirs + 4 * noise), (albedo, ours / theirs)
     np.testing.assert_allclose(b.total(0.2), b.images(0.2).sum(axis=0))
 
 

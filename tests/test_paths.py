@@ -53,11 +53,21 @@ def test_reweighted_images_are_smooth_in_the_parameters():
         np.testing.assert_allclose(quotients[0], quotients[1], rtol=5e-3)
 
 
-def test_full_illumination_carries_the_batch_noise():
-    paths = trace_paths(0.25, GEO, SLAB, g=0.4, bounces=5, photons=40_000)
-    b = paths.full_illumination(0.26, 0.45)
-    assert b.unit_stderr[0].max() == 0.0 and np.all(b.unit_stderr[1:].sum(axis=(1, 2)) > 0)
-    np.testing.assert_allclose(b.unit_images, paths.unit_images(0.26, 0.45, [None])[0], rtol=1e-12)
+def test_full_illumination_reports_the_noise_it_has():
+    # the standard errors of the reweighted images (from the batches of one run) against the scatter of
+    # the same images over independent seeds: their mean variances agree within the sampling error of
+    # 8 seeds (7 degrees of freedom per pixel, averaged over the pixels the light reaches)
+    runs = [trace_paths(0.25, GEO, SLAB, g=0.4, bounces=3, photons=20_000, seed=s).full_illumination(0.26, 0.45)
+            for s in range(8)]
+    images = np.stack([r.unit_images for r in runs])
+    scatter = images.var(axis=0, ddof=1)
+    reported = np.mean([r.unit_stderr**2 for r in runs], axis=0)
+    for k in (1, 2):  # the orders of the Monte Carlo (I_1 is the closed form, exact)
+        lit = images[:, k].mean(axis=0) > 0.05 * images[:, k].mean(axis=0).max()
+        assert scatter[k][lit].mean() / reported[k][lit].mean() == pytest.approx(1.0, abs=0.25)
+    np.testing.assert_allclose(scatter[0], 0.0, atol=1e-12 * images[:, 0].max() ** 2)
+    np.testing.assert_allclose(runs[0].unit_images, trace_paths(0.25, GEO, SLAB, g=0.4, bounces=3, photons=20_000,
+                                                                seed=0).unit_images(0.26, 0.45, [None])[0], rtol=1e-12)
 
 
 @pytest.mark.parametrize("block", [1, 4])

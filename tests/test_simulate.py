@@ -41,9 +41,11 @@ def test_projector_black_level_mixes_in_the_full_image():
     b = 0.05
     dark = simulate(MEDIUM, GEO, width=4, shifts=4, rig=replace(CLEAN, projector_black=b))
     sharp = simulate(MEDIUM, GEO, width=4, shifts=4, rig=CLEAN)
-    # Each image is (1 - b) I_k + b I_full; the scale is set by the same full image in both.
-    expect = (1 - b) * sharp.clean + b * sharp.bounces.sum(axis=0)
-    assert rel(dark.clean, expect) < 1e-6
+    # A black stripe lets through b of white: pattern k lights its own stripes fully and those of its
+    # complement k + N/2 (lit where k is dark) with b. By superposition of the sharp renders, image k is
+    # I_k + b I_(k+N/2), whatever the code does with the full image; the scale is the same in both.
+    expect = sharp.clean + b * np.roll(sharp.clean, 2, axis=0)
+    assert rel(dark.clean, expect) < 1e-5
 
 
 def test_blur_washes_out_fine_stripes():

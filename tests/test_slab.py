@@ -122,9 +122,16 @@ def test_refractive_surface():
     assert np.all(np.diff(gain) > 0.01) and gain[1] > 1.01
 
 
-def test_orders_scale_as_sigma_s_to_the_k():
-    b = render_slab(0.25, GEO, Slab(8.0), g=0.3, bounces=3, photons=100_000)
-    np.testing.assert_allclose(b.images(0.1), b.unit_images * np.array([0.1, 0.01, 0.001])[:, None, None])
+def test_weighted_first_order_matches_the_closed_form_at_that_albedo():
+    # images(sigma_s) of the Monte Carlo's own I_1 (no closed form inside) against slab_single of the medium
+    # of albedo 0.1 / 0.25: the weighting and the closed form's albedo agree, within the render's noise.
+    # Orders >= 2 at a given albedo are checked against Mitsuba 3 (test_slab_reproduces_the_mitsuba_bounces).
+    slab = Slab(8.0, (3.0, 5.0))
+    b = render_slab(0.25, GEO, slab, g=0.3, bounces=2, photons=400_000, seed=5, exact_first=False)
+    exact = slab_single(Medium(0.25, 0.4, 0.3), GEO, slab)
+    band = (slice(10, 50), slice(0, 16))
+    noise = 0.1 * np.sqrt((b.unit_stderr[0][band] ** 2).sum()) / exact[band].sum()
+    assert b.images(0.1)[0][band].sum() / exact[band].sum() == pytest.approx(1.0, abs=4 * noise)
 
 
 def mitsuba_noise(image, rows, cols):
