@@ -161,13 +161,28 @@ def attenuation(single, geometry, *, margin=1.0, snr=3.0, quantum=0.0, strict=Tr
                        np.nonzero(used)[0] + 0.5, profile, count[used], np.argwhere(keep), weight)
 
 
-def _covariance(jac, res, n_params):
-    """``s^2 (J^T J)^-1`` with ``s^2`` the residual variance per degree of freedom."""
+def _inverse_normal(jac):
+    """``(J^T J)^-1`` (a pseudo-inverse), its columns equilibrated first.
+
+    The scale ``c`` of an integer capture is millions of DN while the
+    other columns are of order one: ``J^T J`` then spans twelve or more
+    decades, and a pseudo-inverse of it as it stands cuts the directions
+    that matter (it took the albedo's interval of a 16-bit capture to a
+    fifth of the estimates' scatter). Scaled to unit columns it does not.
+    """
     jac = np.asarray(jac)
-    dof = max(res.size - n_params, 1)
+    norms = np.linalg.norm(jac, axis=0)
+    scale = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 0.0)
+    scaled = jac * scale
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        return np.linalg.pinv(jac.T @ jac) * float(res @ res) / dof
+        return scale[:, None] * np.linalg.pinv(scaled.T @ scaled) * scale[None, :]
+
+
+def _covariance(jac, res, n_params):
+    """``s^2 (J^T J)^-1`` with ``s^2`` the residual variance per degree of freedom."""
+    dof = max(res.size - n_params, 1)
+    return _inverse_normal(jac) * float(res @ res) / dof
 
 
 def newey_west_lag(n):
@@ -183,7 +198,10 @@ def spatial_covariance(jac, res, shapes):
     the product of Bartlett kernels ``(1 - |dy|/(L+1)) (1 - |dx|/(L+1))``
     (positive semi-definite; a spatial HAC estimator, Conley 1999), with
     ``L = newey_west_lag`` of the grid's side. ``jac`` and ``res`` hold the
-    images one after another, each raveled on its grid of ``shapes``. With
+    images one after another, each raveled on its grid of ``shapes``; images
+    on one grid (``I1`` and ``IM``, separated from the same samples, their
+    errors correlated at each pixel) have their scores summed cell by cell,
+    so the pairs between them count as well. With
     independent residuals it is ``s^2 (J^T J)^-1`` in expectation; with
     residuals correlated over a few cells (model error has structure) it
     widens the intervals by what that correlation costs, where
@@ -191,11 +209,14 @@ def spatial_covariance(jac, res, shapes):
     """
     jac = np.asarray(jac)
     p = jac.shape[1]
-    meat, start = np.zeros((p, p)), 0
+    grids, start = {}, 0
     for shape in shapes:
         n = int(np.prod(shape))
         scores = (jac[start:start + n] * res[start:start + n, None]).reshape(tuple(shape) + (p,))
+        grids[tuple(shape)] = grids.get(tuple(shape), 0.0) + scores
         start += n
+    meat = np.zeros((p, p))
+    for shape, scores in grids.items():
         lag_y, lag_x = (newey_west_lag(side) for side in shape)
         for dy in range(-lag_y, lag_y + 1):
             for dx in range(-lag_x, lag_x + 1):
@@ -204,9 +225,7 @@ def spatial_covariance(jac, res, shapes):
                 b = scores[max(-dy, 0):shape[0] + min(-dy, 0), max(-dx, 0):shape[1] + min(-dx, 0)]
                 meat += weight * np.einsum("yxp,yxq->pq", a, b)
     used = np.count_nonzero(np.any(jac != 0.0, axis=1))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        bread = np.linalg.pinv(jac.T @ jac)
+    bread = _inverse_normal(jac)
     return bread @ meat @ bread * used / max(used - p, 1)
 
 
@@ -518,14 +537,29 @@ class _Objective:
     def __init__(self, model, single, multiple, blur, weights=None, variances=(None, None), block=1):
         self.model, self.blur = model, blur
         self.weights = weights or (fit_weights(single, variances[0]), fit_weights(multiple, variances[1]))
-        self.blocks = None
+        self.blocks, self.spread = None, variances
         if block > 1:
             self.blocks = [_Blocks(w, int(block)) for w in self.weights]
             binned = [b.mean(d) for b, d in zip(self.blocks, (single, multiple))]
-            spread = [None if v is None else b.mean(v, power=2) for b, v in zip(self.blocks, variances)]
-            self.weights = tuple(np.where(b.count > 0, fit_weights(d, v), 0.0) for b, d, v in zip(self.blocks, binned, spread))
+            self.spread = [None if v is None else b.mean(v, power=2) for b, v in zip(self.blocks, variances)]
+            self.weights = tuple(np.where(b.count > 0, fit_weights(d, v), 0.0)
+                                 for b, d, v in zip(self.blocks, binned, self.spread))
             single, multiple = binned
         self.data = (single, multiple)
+
+    def weigh_by_model(self, sigma_t, g, sigma_s, blur):
+        """Make the weights from the model at these parameters (its best ``c``) instead of from the data.
+
+        Weights ``1 / (|I| + floor)^2`` made from noisy data are largest
+        where the noise came out low, and the fit leans toward those values
+        (a bias that grows where the relative noise does, far from the
+        beam); the model's values carry no noise. Returns that ``c``.
+        """
+        c = self.at(sigma_t, g, sigma_s, blur)[0]
+        modelled = self.modelled(sigma_t, g, sigma_s, blur)
+        self.weights = tuple(np.where(w > 0, fit_weights(c * np.asarray(m), v), 0.0)
+                             for w, m, v in zip(self.weights, modelled, self.spread))
+        return c
 
     @property
     def shapes(self):
@@ -598,7 +632,7 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     if progress:
         progress(0.8, "refining at full resolution")
     fine = _Objective(model, single, multiple, blur, **objective)
-    theta = np.array([sigma_t, sigma_s, g, fine.at(sigma_t, g, sigma_s, blur)[0], blur])
+    theta = np.array([sigma_t, sigma_s, g, fine.weigh_by_model(sigma_t, g, sigma_s, blur), blur])
     # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
     theta, jac, res = _gauss_newton(fine, theta, fit_blur, steps=0 if model is search else 3)
     cov = np.full((5, 5), np.nan)

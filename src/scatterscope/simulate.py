@@ -45,8 +45,12 @@ class Rig:
         Poisson noise on the electrons.
     read_noise : float
         Gaussian read noise, electrons rms.
-    camera_black : float
-        Raw value of a black pixel (DN; ``camera.black_level``).
+    camera_black : float, optional
+        Raw value of a black pixel (DN; ``camera.black_level``). By default
+        a camera's pedestal: four read-noise deviations, in whole DN (0 for
+        float images or without read noise). At 0 the read noise of dark
+        pixels is clipped at zero, which brightens them on average: 0.005
+        of albedo and 0.005 of ``g`` on a 40 x 30 milk (docs/capture.md).
     seed : int
     """
 
@@ -57,10 +61,13 @@ class Rig:
     full_well: float = 20000.0
     shot_noise: bool = True
     read_noise: float = 5.0
-    camera_black: float = 0.0
+    camera_black: float | None = None
     seed: int = 0
 
     def __post_init__(self):
+        if self.camera_black is None:
+            pedestal = 0.0 if self.bits == 32 else math.ceil(4.0 * self.read_noise * self.gain)
+            object.__setattr__(self, "camera_black", float(min(pedestal, 0.5 * self.range)))
         checks = {
             "projector_black": 0 <= self.projector_black < 1,
             "blur_px": self.blur_px >= 0,

@@ -77,7 +77,9 @@ def _rig_args(p):
     r.add_argument("--bits", type=int, choices=(8, 16, 32), default=Rig.bits, help="8- or 16-bit integer, or 32-bit float TIFF (default 16)")
     r.add_argument("--full-well", type=number, default=Rig.full_well, help="electrons at full range (default 20000)")
     r.add_argument("--read-noise", type=number, default=Rig.read_noise, help="read noise, electrons rms (default 5)")
-    r.add_argument("--camera-black", type=number, default=Rig.camera_black, help="raw value of a black pixel, DN (default 0)")
+    r.add_argument("--camera-black", type=number, default=None,
+                   help="raw value of a black pixel, DN (default: a pedestal of 4 read-noise deviations, so that "
+                        "the read noise of dark pixels is not clipped at 0)")
     r.add_argument("--no-noise", action="store_true", help="no shot or read noise")
     r.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
 
