@@ -103,12 +103,12 @@ def main():
             rows.append(run(case, Path(tmp), args.size))
             r = rows[-1]
             marks = " ".join(f"{p} {'in ' if r[p]['inside'] else 'OUT'} {r[p]['estimate']:.4f}/{r[p]['truth']:g}"
-                             for p in PARAMETERS) if r["status"] == "done" else r["status"]
+                             f" +-{r[p]['width'] / 2:.4f}" for p in PARAMETERS) if r["status"] == "done" else r["status"]
             print(f"{r['case']:36s} {marks}  {r['seconds']:.0f} s", flush=True)
+            if args.json:  # after every case, so that an interrupted study keeps what it measured
+                args.json.write_text(json.dumps(rows, indent=1) + "\n")
     print()
     print(summary(rows))
-    if args.json:
-        args.json.write_text(json.dumps(rows, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,8 @@
 """The analysis (paper Sec. 5): corrected estimates against simulated truth, the naive ones beside them."""
 
 import json
+import math
+import re
 
 import h5py
 import numpy as np
@@ -25,7 +27,9 @@ def simulate(tmp_path, name, *extra, medium=MEDIUM):
 # Measured on noise-free 40 x 30 captures with the paper's max/min separation (relative error of
 # naive sigma_t, naive albedo, naive g - 0.3): width 1: -0.5 %, -14 %, +0.06; 2: -1.6 %, -29 %, +0.12;
 # 4: -5.5 %, -55 %, +0.21; 8: -15 %, -80 %, +0.26. The corrected fit recovers the medium at every
-# width to better than 1e-4.
+# width to better than 1e-4. NAIVE are regression values, on purpose: the naive estimate is the paper's
+# method, whose bias on a capture has no closed form; they keep it the paper's (its bias growing with the
+# width, as in the paper's Fig. 10), while the corrected estimate is held to the truth.
 NAIVE = {1: (-0.005, -0.140, 0.058), 2: (-0.016, -0.293, 0.119), 4: (-0.055, -0.547, 0.206), 8: (-0.152, -0.804, 0.257)}
 
 
@@ -53,16 +57,18 @@ def test_analyze_a_realistic_capture(tmp_path, capsys):
     record = json.loads((out / "result.json").read_text())
     assert record["format"] == "scatterscope-result/1" and record["unit"] == "1/mm"
     ch = record["channels"][0]
-    # Measured: sigma_t 0.5006, albedo 0.7991, g 0.3008, blur 0.50 px.
+    # Measured: sigma_t 0.5005, albedo 0.8001, g 0.3020, blur 0.50 px (camera pedestal 66 DN, the default).
     assert ch["sigma_t"] == pytest.approx(0.5, rel=0.01) and ch["albedo"] == pytest.approx(0.8, rel=0.01)
     assert ch["g"] == pytest.approx(0.3, abs=0.02) and ch["projector_blur_px"] == pytest.approx(0.5, abs=0.1)
-    assert ch["sigma_s"] == pytest.approx(ch["albedo"] * ch["sigma_t"]) and ch["sigma_s"] <= ch["sigma_t"]
-    lo, hi = ch["intervals_95"]["sigma_t"]
-    assert lo < ch["sigma_t"] < hi
+    for name, value in TRUTH.items():
+        lo, hi = ch["intervals_95"][name]
+        assert lo <= value <= hi, (name, lo, hi)
     assert set(ch["naive"]) >= {"sigma_t", "sigma_s", "albedo", "g"} and ch["bounces"] >= 10
     truth = tifffile.imread(cap / "truth" / "all.tiff")
     bounces = np.stack([tifffile.imread(out / f"bounce_{k}.tiff") for k in range(1, ch["bounces"] + 1)])
-    assert np.linalg.norm(bounces.sum(axis=0) - truth) / np.linalg.norm(truth) < 0.03  # the decomposition, Eq. 11
+    # the decomposition (Eq. 11) of the fitted medium against the true light: measured 0.16 %, the
+    # fit's own error (0.1 % in the parameters) times the images' sensitivity to them
+    assert np.linalg.norm(bounces.sum(axis=0) - truth) / np.linalg.norm(truth) < 0.01
     with h5py.File(out / "lightfield.h5") as f:
         assert f["L"].shape == (ch["bounces"], 64, 30, 40) and f.attrs["scale_c"] == pytest.approx(ch["c"])
     assert main(["analyze", str(cap), "--out", str(out)]) == 2  # no overwrite without --force
@@ -99,8 +105,12 @@ def test_unanalysable_captures_are_refused_with_the_number(tmp_path, capsys, ext
     capsys.readouterr()
     assert main(["analyze", str(cap), "--out", str(tmp_path / "an")]) == 3
     err = capsys.readouterr().err
-    assert message in err and any(ch.isdigit() for ch in err.split(message)[1][:40] + err.split(message)[0][-40:])
-    assert not (tmp_path / "an").exists()
+    assert message in err and not (tmp_path / "an").exists()
+    # the number that failed, and it is on the failing side of its threshold (fit.attenuation's checks)
+    numbers = [float(v) for v in re.findall(r"(\d+\.\d+)", err)]
+    measured, limit = {"too dense": (numbers[0], 3.0), "too little signal": (numbers[0], 10.0),
+                       "the beam crosses only": (numbers[0], 4.0)}[message]
+    assert 0.0 <= measured < limit
 
 
 def test_force_goes_on_and_lists_the_failed_check(tmp_path, capsys):
@@ -125,5 +135,38 @@ def test_intervals_ignore_a_parameter_that_was_not_estimated():
     cov[:4, :4] = np.diag([1e-4, 4e-4, 9e-4, 1.0])
     e = Estimate(0.25, 0.2, 0.3, 1.0, 0.0, 8, 0.0, cov)
     assert e.interval("sigma_t") == pytest.approx((0.25 - 1.96 * 0.01, 0.25 + 1.96 * 0.01), rel=1e-3)
+    # the delta method by hand: albedo = sigma_s / sigma_t, var = (sigma_s / sigma_t^2)^2 var_t + var_s / sigma_t^2
+    half = 1.959964 * math.sqrt((0.2 / 0.25**2) ** 2 * 1e-4 + 4e-4 / 0.25**2)
+    assert e.interval("albedo") == pytest.approx((0.8 - half, 0.8 + half), rel=1e-3)
+    assert np.isnan(e.interval("blur")[0])
+
+
+def test_an_estimate_on_a_bound_gets_the_part_of_its_interval_inside():
+    from scatterscope.fit import Estimate
+    cov = np.full((5, 5), np.nan)
+    cov[:4, :4] = np.diag([1e-6, 1e-4, 1e-4, 1.0])
+    e = Estimate(0.25, 0.2499, 0.3, 1.0, 0.0, 8, 0.0, cov)  # albedo 0.9996: the fit wants no absorption
+    assert e.at_bound("albedo") and e.at_bound("sigma_s") and not e.at_bound("g")
     lo, hi = e.interval("albedo")
-    assert lo < 0.8 < hi and np.isnan(e.interval("blur")[0])
+    assert hi == 1.0 and lo == pytest.approx(0.9996 - 1.959964 * math.sqrt(1e-4 / 0.25**2 + (0.2499 / 0.0625) ** 2 * 1e-6),
+                                             rel=1e-6)
+    assert e.interval("sigma_s")[1] == 0.25 and e.interval("sigma_a")[0] == 0.0
+
+
+def test_intervals_hold_the_truth_as_often_as_they_claim(tmp_path):
+    # The coverage study's smallest version (benchmarks/coverage.py has 48 slab cases): four seeds of the
+    # realistic rig. With 95 % intervals, three or more of the four miss the truth with probability 5e-4; and
+    # the RMS error over the seeds, s, against the claimed standard deviation (half-width / 1.96) has
+    # 4 s^2 / sigma^2 ~ chi^2(4), so s / sigma lies in [0.15, 2.15] with probability 0.998.
+    seeds = (1, 2, 3, 4)
+    rows = []
+    for seed in seeds:
+        cap = read_capture(simulate(tmp_path, f"cap{seed}", "--seed", str(seed)))
+        rows.append(analyze(cap).channels[0].estimate)
+    truth = {"sigma_t": 0.25, "albedo": 0.8, "g": 0.3}  # 1/px
+    for name, value in truth.items():
+        inside = sum(lo <= value <= hi for lo, hi in (e.interval(name) for e in rows))
+        assert inside >= 2, (name, [e.interval(name) for e in rows])
+        rms = math.sqrt(np.mean([(getattr(e, name) - value) ** 2 for e in rows]))
+        claimed = np.median([(e.interval(name)[1] - e.interval(name)[0]) / 2 / 1.96 for e in rows])
+        assert 0.15 < rms / claimed < 2.15, (name, rms, claimed)

@@ -67,8 +67,13 @@ def test_render_monte_carlo_writes_noise(tmp_path, capsys):
     code, _, _ = run(capsys, "render", cap, "--sigma-t", 0.5, "--albedo", 0.8, "--g", 0.3, "--bounces", 2,
                      "--method", "mc", "--photons", 200000, "--out", out)
     assert code == 0
-    assert (out / "bounce_2_stderr.tiff").is_file()
     assert len(json.loads((out / "render.json").read_text())["mc_relative_noise"]) == 2
+    solver = tmp_path / "solver"
+    assert run(capsys, "render", cap, "--sigma-t", 0.5, "--albedo", 0.8, "--g", 0.3, "--bounces", 2, "--out", solver)[0] == 0
+    for k in (1, 2):  # the Monte Carlo's images against the solver's: the bounce sums within 3 % + 4 standard errors
+        mc, err = tifffile.imread(out / f"bounce_{k}.tiff"), tifffile.imread(out / f"bounce_{k}_stderr.tiff")
+        ours = tifffile.imread(solver / f"bounce_{k}.tiff")
+        assert abs(mc.sum() - ours.sum()) <= 0.03 * ours.sum() + 4 * np.sqrt((err.astype(float) ** 2).sum())
 
 
 def test_force_replaces_only_what_the_tool_wrote(tmp_path, capsys):
@@ -173,7 +178,17 @@ def test_demo_simulates_analyses_and_compares_with_truth(tmp_path, capsys):
     assert code == 0 and "truth" in stdout and "naive (paper)" in stdout
     assert (tmp_path / "demo" / "analysis" / "result.json").is_file()
     assert (tmp_path / "demo" / "capture" / "truth" / "truth.json").is_file()
-    g = json.loads((tmp_path / "demo" / "analysis" / "result.json").read_text())["channels"][0]["g"]
-    assert g == pytest.approx(0.3, abs=0.02)  # measured 0.3025 (the 80 x 60 default capture, noise and blur)
+    channel = json.loads((tmp_path / "demo" / "analysis" / "result.json").read_text())["channels"][0]
+    truth = json.loads((tmp_path / "demo" / "capture" / "truth" / "truth.json").read_text())
+    assert truth["sigma_t"] == 0.5 and truth["albedo"] == 0.8 and truth["g"] == 0.3
+    # the project's targets: 1 %, 0.01, 0.02; and the truth the demo printed inside each interval
+    assert channel["sigma_t"] == pytest.approx(0.5, rel=0.01) and channel["albedo"] == pytest.approx(0.8, abs=0.01)
+    assert channel["g"] == pytest.approx(0.3, abs=0.02)
+    for name in ("sigma_t", "albedo", "g"):
+        lo, hi = channel["intervals_95"][name]
+        assert lo <= truth[name] <= hi and f"{truth[name]:7.4f}" in stdout
     code, _, err = run(capsys, "demo", "--out", tmp_path / "demo")
     assert code == 2 and "--force" in err
+    (tmp_path / "mine").mkdir()
+    code, _, err = run(capsys, "demo", "--out", tmp_path / "mine", "--force")
+    assert code == 2 and "kept" in err  # not the tool's: never replaced

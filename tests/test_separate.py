@@ -83,7 +83,8 @@ def test_fit_removes_the_noise_bias_of_max_and_min():
         ref = separate(channels(clean.clean), clean.patterns, GEO, estimator=estimator)
         runs = []
         for seed in (1, 2):
-            noisy = simulate(MEDIUM, GEO, width=4, shifts=8, rig=Rig(projector_black=0.0, blur_px=0.0, seed=seed))
+            # no pedestal, as in the noise-free reference (the same scale); the beam's pixels never clip at 0
+            noisy = simulate(MEDIUM, GEO, width=4, shifts=8, rig=Rig(projector_black=0.0, blur_px=0.0, camera_black=0.0, seed=seed))
             sep = separate(channels(noisy.frames), noisy.patterns, GEO, estimator=estimator)
             runs.append([(sep.single - ref.single)[..., 0][region].mean() / ref.single[..., 0][region].mean(),
                          (sep.multiple - ref.multiple)[..., 0][region].mean() / ref.multiple[..., 0][region].mean()])

@@ -60,7 +60,8 @@ def test_blur_washes_out_fine_stripes():
 def test_noise_has_the_shot_and_read_variance_of_the_rig():
     rig = Rig(projector_black=0.0, blur_px=0.0, bits=16, full_well=20000.0, read_noise=20.0, seed=3)
     sim = simulate(MEDIUM, GEO, width=4, shifts=4, rig=rig)
-    clean, raw = sim.clean, np.stack(sim.frames).astype(float)
+    clean, raw = sim.clean, np.stack(sim.frames).astype(float) - rig.camera_black  # the pedestal: 4 read-noise sigmas
+    assert rig.camera_black == math.ceil(4 * 20.0 * rig.gain)
     bright = clean > 300
     # Var(DN) = gain * signal + (gain * read)^2 + 1/12 of quantisation.
     expect = rig.gain * clean[bright] + (rig.gain * rig.read_noise) ** 2 + 1 / 12

@@ -5,6 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 RESULT_FORMAT = "scatterscope-result/1"
+INTERVAL_METHOD = ("95 %: delta method on the final Gauss-Newton linearisation; covariance the spatial sandwich "
+                   "(Bartlett HAC over 4 x 4-px blocks, Newey-West lag, I1 and IM together), never below the "
+                   "independent-residual one, plus the slab model's Monte Carlo noise (jackknife over its batches); "
+                   "clipped at the parameters' bounds, which at_bound lists")
 PARAMETERS = ("sigma_t", "sigma_s", "sigma_a", "albedo", "g")
 _COEFFICIENTS = {"sigma_t", "sigma_s", "sigma_a"}
 
@@ -52,7 +56,7 @@ def result_record(result, capture):
             "diagnostics": list(ch.diagnostics),
         })
     return {"format": RESULT_FORMAT, "unit": result.unit, "capture": str(capture.folder), "model": result.model,
-            "estimator": result.estimator, "pixel_size_mm": capture.pixel_size_mm,
+            "estimator": result.estimator, "pixel_size_mm": capture.pixel_size_mm, "interval_method": INTERVAL_METHOD,
             "geometry": {"region": list(geo.region), "entry": [list(p) for p in geo.entry],
                          "direction_deg": geo.direction_deg, "shape": list(geo.shape)},
             "channels": channels,

@@ -13,16 +13,6 @@ class UsageError(Exception):
     """A user mistake: printed as one line, exit code 2."""
 
 
-def positive_int(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
 def count(limit):
     """An integer from 1 to ``LIMITS[limit]`` (``1e6`` style accepted when whole)."""
     def parse(text):

@@ -16,7 +16,7 @@ from ..simulate import Rig, default_geometry, simulate_sweep
 from ..viz import plot_width_study
 from ..limits import LIMITS
 from ..store import check_output, output_folder, write_tiff
-from ._args import UsageError, blur, count, stripe_width, index_arg, medium_args, medium_in_px, number, pair, positive_int, size, triple
+from ._args import UsageError, blur, count, index_arg, medium_args, medium_in_px, number, pair, size, stripe_width, triple
 
 
 def add_parsers(sub):
@@ -43,7 +43,7 @@ def add_parsers(sub):
     medium_args(pl)
     _geometry_args(pl)
     _rig_args(pl)
-    pl.add_argument("--widths", type=positive_int, nargs="+", default=list(range(1, 12)), help="stripe widths, px (default 1..11)")
+    pl.add_argument("--widths", type=count("shifts"), nargs="+", default=list(range(1, 12)), help="stripe widths, px (default 1..11)")
     pl.add_argument("--estimator", choices=ESTIMATORS, default="minmax", help="separation estimator to plan for (default minmax)")
     pl.add_argument("--out", type=Path, required=True, help="output folder (plan.json, width_study.png/.svg)")
     pl.add_argument("--force", action="store_true", help="replace an existing output folder")
