@@ -1,9 +1,15 @@
 import os
 from pathlib import Path
 
-import pytest
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # two workers on two cores: one thread each for the compiled kernels and BLAS, or they oversubscribe
+    # the cores (a worker's numba threads spinning against the other's made the suite slower than serial)
+    for name in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(name, "1")
 
-from scatterscope import Geometry
+import pytest  # noqa: E402
+
+from scatterscope import Geometry  # noqa: E402
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 
