@@ -172,7 +172,7 @@ def _inverse_normal(jac):
     """
     jac = np.asarray(jac)
     norms = np.linalg.norm(jac, axis=0)
-    scale = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 0.0)
+    scale = np.divide(1.0, norms, out=np.zeros_like(norms), where=norms > 0)
     scaled = jac * scale
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)

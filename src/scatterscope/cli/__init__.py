@@ -196,7 +196,8 @@ def main(argv=None):
     except UsageError as exc:
         print(f"scatterscope: error: {exc}", file=sys.stderr)
         return 2
-    if threading.current_thread() is threading.main_thread():
+    handles = threading.current_thread() is threading.main_thread()  # signal handlers live in the main thread
+    if handles:
         previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         with warnings.catch_warnings():
@@ -217,7 +218,7 @@ def main(argv=None):
         print(f"scatterscope: interrupted ({name}); nothing was written", file=sys.stderr)
         return 143 if isinstance(exc, Terminated) else 130
     finally:
-        if threading.current_thread() is threading.main_thread():
+        if handles:
             signal.signal(signal.SIGTERM, previous)
     return 0
 
