@@ -68,7 +68,7 @@ def main():
                 walls.append(wall)
                 ch = record["channels"][0]
 
-                def cell(name):
+                def cell(name, ch=ch):
                     lo, hi = ch["intervals_95"][name]
                     return f"{ch[name]:.4f} [{lo:.4f}, {hi:.4f}]"
 

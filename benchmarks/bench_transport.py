@@ -16,8 +16,7 @@ from contextlib import nullcontext
 import numpy as np
 
 from scatterscope import Geometry, Medium, PlanePhase, render_bounces, render_mc
-from scatterscope.transport import propagate
-from scatterscope.transport import solver
+from scatterscope.transport import propagate, solver
 from scatterscope.transport.solver import _THREADS, scatter_matrix
 
 REPEATS = 9

@@ -222,7 +222,8 @@ IMAGE_REFUSALS = {
     "image of another type": (lambda f: tifffile.imwrite(f / "b.tiff", np.zeros(SHAPE, np.uint8)), "uint8"),
     "full image of another shape": (lambda f: tifffile.imwrite(f / "full.tiff", np.zeros((30, 44), np.uint16)), "patterns.full"),
     "float64 samples": (lambda f: [tifffile.imwrite(f / n, np.zeros(SHAPE)) for n in ("a.tiff", "b.tiff", "full.tiff")], "float64"),
-    "four channels": (lambda f: [tifffile.imwrite(f / n, np.zeros(SHAPE + (4,), np.uint16)) for n in ("a.tiff", "b.tiff", "full.tiff")], "RGB"),
+    "four channels": (lambda f: [tifffile.imwrite(f / n, np.zeros(SHAPE + (4,), np.uint16))
+                                 for n in ("a.tiff", "b.tiff", "full.tiff")], "RGB"),
 }
 
 

@@ -17,12 +17,12 @@ def test_isotropic_share_is_one_half():
     assert inplane_share(0.0) == pytest.approx(0.5, rel=1e-14)
 
 
-def test_hg_is_normalised_over_the_sphere_with_mean_cosine_g():
-    for g in GS:
-        norm = quad(lambda c: 2 * np.pi * henyey_greenstein(c, g), -1, 1, points=[1.0], limit=200)[0]
-        mean = quad(lambda c: 2 * np.pi * c * henyey_greenstein(c, g), -1, 1, points=[1.0], limit=200)[0]
-        assert norm == pytest.approx(1.0, rel=1e-8)
-        assert mean == pytest.approx(g, abs=1e-8)
+@pytest.mark.parametrize("g", GS)
+def test_hg_is_normalised_over_the_sphere_with_mean_cosine_g(g):
+    norm = quad(lambda c: 2 * np.pi * henyey_greenstein(c, g), -1, 1, points=[1.0], limit=200)[0]
+    mean = quad(lambda c: 2 * np.pi * c * henyey_greenstein(c, g), -1, 1, points=[1.0], limit=200)[0]
+    assert norm == pytest.approx(1.0, rel=1e-8)
+    assert mean == pytest.approx(g, abs=1e-8)
 
 
 @pytest.mark.parametrize("g", GS)

@@ -1,8 +1,8 @@
 """The virtual lab: simulated captures read back, obey linearity, and match the Mitsuba single scattering."""
 
 import json
-from dataclasses import replace
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest

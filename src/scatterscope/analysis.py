@@ -15,8 +15,19 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .fit import (AnalysisError, CaptureModel, SlabCaptureModel, attenuation, entry_pixels, estimate_blur,
-                  fit_corrected, fit_naive, fit_weights, landscape, separated_components)
+from .fit import (
+    AnalysisError,
+    CaptureModel,
+    SlabCaptureModel,
+    attenuation,
+    entry_pixels,
+    estimate_blur,
+    fit_corrected,
+    fit_naive,
+    fit_weights,
+    landscape,
+    separated_components,
+)
 from .medium import Medium
 from .separate import separate
 from .transport import render_bounces

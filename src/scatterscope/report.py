@@ -81,8 +81,9 @@ def summary_text(record, truth=None):
             if truth:
                 row += f"   {truth[name]:7.4f}"
             lines.append(row)
-        lines.append(f"  projector blur {ch['projector_blur_px']:.2f} px; bounces summed: {ch['bounces']}; residuals: fit {ch['residuals']['fit']:.3g}, "
-                     f"Eq. 9 {ch['residuals']['attenuation']:.3g}, naive {ch['residuals']['naive']:.3g}")
+        res = ch["residuals"]
+        lines.append(f"  projector blur {ch['projector_blur_px']:.2f} px; bounces summed: {ch['bounces']}; residuals: "
+                     f"fit {res['fit']:.3g}, Eq. 9 {res['attenuation']:.3g}, naive {res['naive']:.3g}")
         lines += [f"  check: {d}" for d in ch["diagnostics"]]
     return "\n".join(lines)
 

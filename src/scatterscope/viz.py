@@ -88,7 +88,7 @@ def plot_separation(captured, single, multiple, stem, unit="DN"):
     plt = _pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(13.0, 3.6), dpi=110)
     data = {"captured": captured, "single": single, "multiple": multiple}
-    for ax, (name, image), title in zip(axes, data.items(), ("a captured image (first shift)",
+    for ax, image, title in zip(axes, data.values(), ("a captured image (first shift)",
                                                               "single scattering I1", "multiple scattering IM")):
         _image_panel(ax, fig, image, title, f"linear value ({unit})")
     fig.tight_layout()

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 
 from ..capture import Capture, read_capture, write_capture
+from ..limits import LIMITS
 from ..plan import width_study
 from ..separate import ESTIMATORS
 from ..simulate import Rig, default_geometry, simulate_sweep
-from ..viz import plot_width_study
-from ..limits import LIMITS
 from ..store import check_output, output_folder, write_tiff
+from ..viz import plot_width_study
 from ._args import UsageError, blur, count, index_arg, medium_args, medium_in_px, number, pair, size, stripe_width, triple
 
 
@@ -70,11 +70,14 @@ def _geometry_args(p):
 
 def _rig_args(p):
     r = p.add_argument_group("rig (each effect switchable)")
-    r.add_argument("--projector-black", type=number, default=Rig.projector_black, help="light in black stripes, fraction of white (default 0.01)")
+    r.add_argument("--projector-black", type=number, default=Rig.projector_black,
+                   help="light in black stripes, fraction of white (default 0.01)")
     r.add_argument("--blur", type=blur, default=Rig.blur_px,
                    help=f"projector defocus, Gaussian sigma across the stripes, px (default 0.5, at most {LIMITS['blur']:g})")
-    r.add_argument("--peak", type=number, default=Rig.peak, help="brightest full-illumination pixel, fraction of the camera range (default 0.8; > 1 saturates)")
-    r.add_argument("--bits", type=int, choices=(8, 16, 32), default=Rig.bits, help="8- or 16-bit integer, or 32-bit float TIFF (default 16)")
+    r.add_argument("--peak", type=number, default=Rig.peak,
+                   help="brightest full-illumination pixel, fraction of the camera range (default 0.8; > 1 saturates)")
+    r.add_argument("--bits", type=int, choices=(8, 16, 32), default=Rig.bits,
+                   help="8- or 16-bit integer, or 32-bit float TIFF (default 16)")
     r.add_argument("--full-well", type=number, default=Rig.full_well, help="electrons at full range (default 20000)")
     r.add_argument("--read-noise", type=number, default=Rig.read_noise, help="read noise, electrons rms (default 5)")
     r.add_argument("--camera-black", type=number, default=None,

@@ -29,8 +29,8 @@ from numba import get_num_threads, njit, prange
 from ..limits import check_memory
 from ..medium import Medium
 from ..phase import henyey_greenstein
-from .montecarlo import _uniform
 from .beam import beam_fluences, entry_rays, irradiances
+from .montecarlo import _uniform
 from .slab import SlabBounces, _fly, _fresnel, _hg_cos, _turn, single_scale
 
 __all__ = ["SlabPaths", "trace_paths"]
