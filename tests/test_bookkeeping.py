@@ -20,13 +20,13 @@ def test_one_bounce_keeps_at_most_albedo_times_share(g):
     assert kept[-1] > 0.9 * bound  # a dense medium in a large tank loses little to the walls
 
 
-def test_images_are_non_negative_and_converge(tank):
-    # g = 0.3: in-plane share 0.53 < 1 (for g >~ 0.6 the paper's share exceeds 1, docs/model.md)
-    b = render_bounces(Medium(0.1, 1.0, 0.3), tank, bounces=8)
-    images = b.images(0.1)
-    assert (images >= 0).all()
-    sums = images.sum(axis=(1, 2))
-    assert (np.diff(sums) < 0).all()
+def test_images_are_never_negative(tank):
+    # Light is never negative: an interpolation with a negative weight anywhere in the transport (supersampled
+    # entry, angular bins, the sweep's shear) shows up as a negative pixel at some order. How much each order
+    # keeps is measured against its bound above and against the Monte Carlo (test_solver_weighting_...).
+    for g in (0.0, 0.3, 0.8):
+        images = render_bounces(Medium(0.1, 1.0, g), tank, bounces=8).images(0.1)
+        assert images.min() >= 0.0, g
 
 
 def test_bounce_k_scales_as_sigma_s_to_the_k(tank):

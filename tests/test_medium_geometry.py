@@ -41,6 +41,20 @@ def test_stripes_and_sine_patterns():
         Pattern(0)
 
 
+@pytest.mark.parametrize("kind, width, shift, blur", [("stripes", 4.0, 1.0, 1.0), ("stripes", 1.0, 0.5, 0.4),
+                                                       ("stripes", 3.0, 0.0, 2.5), ("sine", 4.0, 1.0, 1.5)])
+def test_blurred_pattern_is_the_sharp_pattern_convolved_with_a_gaussian_of_that_deviation(kind, width, shift, blur):
+    from scipy import ndimage
+
+    # the sharp pattern sampled at 1/200 px over 8 periods, convolved numerically (periodic ends). They agree to
+    # 3e-6; a blur 5 % off is 6e-3 to 2e-2 away, so 1e-4 tells the deviation apart from any other width
+    step = 1.0 / 200.0
+    u = (np.arange(int(16 * width / step)) + 0.5) * step
+    numeric = ndimage.gaussian_filter1d(Pattern(width, shift, kind).irradiance(u), blur / step, mode="wrap",
+                                        truncate=8.0)
+    np.testing.assert_allclose(Pattern(width, shift, kind, blur).irradiance(u), numeric, atol=1e-4)
+
+
 def test_geometry_properties(tank):
     assert (tank.nx, tank.ny, tank.shape) == (80, 60, (60, 80))
     assert tank.beam_width == pytest.approx(40.0)

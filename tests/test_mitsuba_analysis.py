@@ -13,15 +13,19 @@ import pytest
 
 from scatterscope.cli import main
 
-OUTPUTS = {"result.json", "report.html", "viewer.html", "viewer.h5", "single.tiff", "multiple.tiff", "lightfield.h5",
-           "capture_image.tiff", "bounce_1.tiff", "figures"}
+OUTPUTS = {"result.json", "viewer.h5", "single.tiff", "multiple.tiff", "lightfield.h5", "capture_image.tiff",
+           "bounce_1.tiff"}
+REPORT = {"report.html", "viewer.html", "figures"}
 
 
 @pytest.mark.parametrize("case", ["milk-a", "milk-b", "milk-sine"])
 def test_analyze_recovers_the_mitsuba_medium(mitsuba, tmp_path, capsys, case):
     out = tmp_path / case
-    assert main(["analyze", str(mitsuba / case), "--out", str(out)]) == 0
-    assert OUTPUTS <= {p.name for p in out.iterdir()}
+    report = [] if case == "milk-a" else ["--no-report"]  # the report's own tests are test_report's
+    assert main(["analyze", str(mitsuba / case), *report, "--out", str(out)]) == 0
+    written = {p.name for p in out.iterdir()}
+    assert OUTPUTS <= written
+    assert REPORT <= written if not report else not REPORT & written
     record = json.loads((out / "result.json").read_text())
     truth = json.loads((mitsuba / case / "truth" / "truth.json").read_text())
     assert record["unit"] == "1/mm" and record["model"] == "slab"

@@ -67,6 +67,21 @@ def test_cli_writes_pngs_and_a_matching_manifest(tmp_path, capsys):
                                                                           MARKER])
 
 
+def test_cli_writes_sine_patterns_of_the_capture_formats_phase(tmp_path):
+    # capture-format.md: image k is 0.5 (1 + cos(2 pi (u - k s) / (2 w))) at pixel u, s = 2 w / shifts; here
+    # typed from that formula, 8 bits rounded, horizontal (varying down the rows)
+    out = tmp_path / "sine"
+    assert main(["patterns", "--kind", "sine", "--width", "5", "--shifts", "3", "--size", "7x30",
+                 "--orientation", "horizontal", "--out", str(out)]) == 0
+    manifest = tomllib.loads((out / "patterns.toml").read_text())
+    assert manifest["kind"] == "sine" and manifest["images"] == ["sine_00.png", "sine_01.png", "sine_02.png"]
+    u = np.arange(30.0)
+    for k, name in enumerate(manifest["images"]):
+        expect = np.round(255 * 0.5 * (1 + np.cos(2 * np.pi * (u - k * 10 / 3) / 10)))
+        img = iio.imread(out / name)
+        assert img.shape == (30, 7) and (img == expect[:, None]).all()
+
+
 @pytest.mark.parametrize("argv, match", [
     (["--width", "4", "--shifts", "3"], "cannot cover the period"),
     (["--width", "4", "--shifts", "2", "--kind", "sine"], "at least 3 shifts"),

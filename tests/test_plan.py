@@ -14,11 +14,12 @@ def test_defocused_rig_recommends_the_papers_widths(tmp_path, capsys):
     # Milk-like medium (mean free path 4 px), projector blur 1 px, default camera noise. Measured:
     # I1 bias -0.98 at 1 px (blur kills the contrast), -0.003 at 4 px, +0.48 at 11 px (the stripe's
     # own multiple scattering leaks into Imax - Imin); recommended 4 px. With 0.5 px of blur it is 3 px.
+    # The paper's experiment found three to five px (Sec. 4.2, Fig. 10): that, not this code, is the range asked.
     out = tmp_path / "plan"
     assert main(["plan", "--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3", "--blur", "1.0", "--out", str(out)]) == 0
-    assert "recommended stripe width: 4 px" in capsys.readouterr().out
     record = json.loads((out / "plan.json").read_text())
     assert 3 <= record["recommended_width_px"] <= 5
+    assert f"recommended stripe width: {record['recommended_width_px']:g} px" in capsys.readouterr().out
     bias, error = np.array(record["single_bias"]), np.array(record["single_error"])
     assert bias[0] < -0.5 and bias[-1] > 0.3  # too fine: washed out; too coarse: leak
     best = int(np.argmin(error))

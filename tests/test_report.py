@@ -6,16 +6,16 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 import tifffile
-from conftest import analysed_milk
 
-from scatterscope import Geometry
+from scatterscope import Geometry, viz
 from scatterscope.cli import main
-from scatterscope import viz
+
+pytestmark = pytest.mark.xdist_group("milk")
 
 
-@pytest.fixture(scope="module")
-def analysis(tmp_path_factory):
-    return analysed_milk(tmp_path_factory.mktemp("report"), "--estimator", "minmax")
+@pytest.fixture
+def analysis(milk_analysis):
+    return milk_analysis
 
 
 def test_analyze_writes_a_self_contained_report(analysis):
@@ -28,8 +28,10 @@ def test_analyze_writes_a_self_contained_report(analysis):
 
 
 def test_report_rebuilds_from_saved_results(analysis, capsys):
+    # from the saved files alone, the same page: every figure and number of the first one, byte for byte
+    first = (analysis / "report.html").read_text()
     (analysis / "report.html").unlink()
-    assert main(["report", str(analysis)]) == 0 and (analysis / "report.html").is_file()
+    assert main(["report", str(analysis)]) == 0 and (analysis / "report.html").read_text() == first
     assert main(["report", str(analysis / "figures")]) == 2 and "result.json" in capsys.readouterr().err
 
 

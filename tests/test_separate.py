@@ -36,6 +36,9 @@ def test_errors_shrink_as_the_stripes_get_finer():
     # Noise-free, no blur, 1-px shifts. Measured (80 x 60, over the beam), I1 / IM relative L2:
     # width 1: 0.036 / 0.077, 2: 0.077 / 0.167, 4: 0.175 / 0.377, 8: 0.296 / 0.641. The error is the
     # multiple scattering of the pixel's own stripe, which lands in Imax and is missing from Imin.
+    # Regression values on purpose: that leak has no closed form (it is the forward model's own-stripe light,
+    # which test_solver_vs_mc and the Mitsuba tests check); they pin the paper's estimator to its known bias
+    # and its growth with the width (paper Fig. 10), so a change to the separation shows here.
     measured = {w: errors(simulate(MEDIUM, GEO, width=w, shifts=2 * w, rig=CLEAN)) for w in (1, 2, 4, 8)}
     expect = {1: (0.036, 0.077), 2: (0.077, 0.167), 4: (0.175, 0.377), 8: (0.296, 0.641)}
     for w, (e1, em) in measured.items():

@@ -51,7 +51,7 @@ def test_the_fit_is_unbiased_where_the_harmonic_magnitude_is_not():
     assert float(magnitude.mean()) == pytest.approx(2 * sigma * math.sqrt(math.pi / n) / a, rel=0.02)
 
 
-@pytest.mark.parametrize("n", [3, 4, 8])
+@pytest.mark.parametrize("n", [3, 8])  # the fewest phases and many; 4 is milk-sine's (test_mitsuba_analysis)
 def test_analyze_recovers_a_sine_slab_capture(tmp_path, n):
     cap, out = tmp_path / "cap", tmp_path / "an"
     assert main(["simulate", "--model", "slab", "--height", "4", "--sheet", "1.5,2.5", "--sigma-t", "0.45",
@@ -59,8 +59,9 @@ def test_analyze_recovers_a_sine_slab_capture(tmp_path, n):
                  "--size", "40x30", "--no-noise", "--bits", "32", "--blur", "0", "--projector-black", "0",
                  "--photons", "2000000", "--seed", str(n), "--out", str(cap)]) == 0
     assert 'kind = "sine"' in (cap / "capture.toml").read_text()
-    assert main(["analyze", str(cap), "--no-compare", "--out", str(out)]) == 0
+    assert main(["analyze", str(cap), "--no-compare", "--no-report", "--out", str(out)]) == 0
     channel = json.loads((out / "result.json").read_text())["channels"][0]
+    assert channel["compared"] == {} and not (out / "report.html").exists()  # --no-compare, --no-report
     # the targets for the project's own noise-free sine captures
     assert channel["sigma_t"] == pytest.approx(0.45, rel=0.005)
     assert channel["albedo"] == pytest.approx(0.85, abs=0.01)

@@ -47,15 +47,37 @@ def test_single_scattering_matches_its_closed_form(direction):
     np.testing.assert_allclose(exact[inside], brute[inside], rtol=1e-3)
 
 
-def test_monte_carlo_first_order_matches_the_closed_form():
-    # The next-event estimate's normalisation: the MC's own I_1 against the closed form, summed over
-    # the lit band near the entry. Measured 1.00012 at 4e6 photons; the noise of the sum is about 3e-4.
+@pytest.mark.parametrize("direction", [0.0, 20.0])
+def test_monte_carlo_first_order_matches_the_closed_form(direction):
+    # The next-event estimate's normalisation: the MC's own I_1 against the closed form (itself checked against
+    # quadrature above), summed over the lit pixels near the entry, with straight and slanted rays. Measured
+    # 1.00012 at 4e6 photons straight; the noise of the sum is about 3e-4.
+    geo = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), direction)
     slab = Slab(8.0, (3.0, 5.0))
-    b = render_slab(0.25, GEO, slab, g=0.3, bounces=1, photons=2_000_000, seed=3, exact_first=False)
-    exact = slab_single(Medium(0.25, 1.0, 0.3), GEO, slab) / 0.25
-    band = (slice(10, 50), slice(0, 16))
+    b = render_slab(0.25, geo, slab, g=0.3, bounces=1, photons=2_000_000, seed=3, exact_first=False)
+    exact = slab_single(Medium(0.25, 1.0, 0.3), geo, slab) / 0.25
+    band = geo.beam_mask() & (np.arange(80)[None, :] < 16)
+    assert band.sum() > 400
     noise = np.sqrt((b.unit_stderr[0][band] ** 2).sum()) / exact[band].sum()
     assert b.unit_images[0][band].sum() / exact[band].sum() == pytest.approx(1.0, abs=max(1e-3, 4 * noise))
+
+
+def test_mirrored_slant_gives_mirrored_orders():
+    # rays at +25 deg from the lower half of the wall and at -25 deg from the upper half light mirrored tanks:
+    # every order's image mirrors, within the two runs' noise (other seeds)
+    up = Geometry((0, 0, 40, 40), ((0.0, 4.0), (0.0, 20.0)), 25.0)
+    down = Geometry((0, 0, 40, 40), ((0.0, 20.0), (0.0, 36.0)), -25.0)
+    slab = Slab(8.0, (3.0, 5.0))
+    a = render_slab(0.25, up, slab, g=0.5, bounces=3, photons=400_000, seed=1)
+    b = render_slab(0.25, down, slab, g=0.5, bounces=3, photons=400_000, seed=2)
+    np.testing.assert_allclose(a.unit_images[0], b.unit_images[0][::-1], rtol=1e-6, atol=1e-9)  # closed form
+    for k in (1, 2):
+        mirrored = b.unit_images[k][::-1]
+        noise = np.hypot(a.unit_stderr[k], b.unit_stderr[k][::-1])
+        lit = a.unit_images[k] > 0.05 * a.unit_images[k].max()
+        z = (a.unit_images[k] - mirrored)[lit] / noise[lit]
+        # measured: z of mean 0.00 / 0.04 and deviation 0.96 / 0.94; unmirrored, deviations of 20
+        assert abs(z.mean()) < 4 * z.std() / np.sqrt(z.size) and 0.8 < z.std() < 1.2 and np.mean(np.abs(z) < 4) > 0.99, k
 
 
 def test_light_fields_agree_with_the_next_event_images():
@@ -230,12 +252,14 @@ def slab_analysis(tmp_path_factory):
     return root
 
 
+@pytest.mark.xdist_group("slab")
 def test_simulated_slab_capture_records_its_tank(slab_analysis):
     truth = json.loads((slab_analysis / "cap" / "truth" / "truth.json").read_text())
     assert truth["model"] == "slab" and truth["slab"]["sheet_mm"] == [1.5, 2.5]
     assert "height_mm = 4.0" in (slab_analysis / "cap" / "capture.toml").read_text()
 
 
+@pytest.mark.xdist_group("slab")
 def test_slab_analysis_recovers_its_own_capture(slab_analysis):
     record = json.loads((slab_analysis / "an" / "result.json").read_text())
     assert record["model"] == "slab"
@@ -247,10 +271,18 @@ def test_slab_analysis_recovers_its_own_capture(slab_analysis):
     assert set(ch["compared"]) == {"plane"} and ch["compared"]["plane"]["albedo"] > ch["albedo"]
 
 
+@pytest.mark.xdist_group("slab")
 def test_slab_analysis_writes_light_fields_and_the_viewer(slab_analysis):
     import h5py
     an = slab_analysis / "an"
     with h5py.File(an / "lightfield.h5") as f:
         assert f["L"].shape == (4, 32, 30, 40) and f.attrs["phase"] == "henyey-greenstein 3-D"
-    assert (an / "viewer.html").is_file() and (an / "figures" / "lightfields.png").is_file()
+    record = json.loads((an / "result.json").read_text())["channels"][0]
+    page = (an / "viewer.html").read_text()
+    data = json.loads(page.split('<script id="data" type="application/json">', 1)[1].split("</script>", 1)[0]
+                      .replace("<\\/", "</"))
+    assert data["model"] == "slab" and len(data["channels"]) == 1  # the viewer shows this fit, in 1/px
+    assert data["channels"][0]["attrs"]["sigma_s"] == pytest.approx(record["sigma_s"] * 0.5, rel=1e-6)
+    import imageio.v3 as iio
+    assert min(iio.imread(an / "figures" / "lightfields.png").shape[:2]) > 300
     assert "plane model" in (an / "report.html").read_text()

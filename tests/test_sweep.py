@@ -1,6 +1,7 @@
 """3-D objects (paper Sec. 4.2): captures swept across an object, separated into direct and global volumes."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -51,10 +52,38 @@ def test_each_cross_section_separates_as_its_own_medium(swept, tmp_path):
         np.testing.assert_allclose(direct[i], k * sep.single[..., 0], rtol=1e-4, atol=1e-6 * direct[i].max())
         np.testing.assert_allclose(global_[i], k * sep.multiple[..., 0], rtol=1e-4, atol=1e-6 * global_[i].max())
     # Against the known answer, the leak of 4-px stripes grows with the layer's density. Measured
-    # (relative L2 of the direct part): 0.072, 0.190, 0.828.
+    # (relative L2 of the direct part): 0.072, 0.190, 0.828. Regression values: the exact check is the
+    # comparison above with each medium captured alone; these keep the leak of each layer what it was.
     err = [np.linalg.norm(direct[i] - truth_1[i]) / np.linalg.norm(truth_1[i]) for i in range(3)]
     assert err == pytest.approx([0.072, 0.190, 0.828], abs=0.02)
     assert (out / "direct.png").is_file() and json.loads((out / "separation.json").read_text())["positions_mm"] == [0.0, 0.5, 1.0]
+
+
+def test_info_describes_each_cross_section(swept, capsys):
+    assert main(["info", str(swept)]) == 0
+    out = capsys.readouterr().out
+    assert "swept: 3 cross-sections at [0.0, 0.5, 1.0] mm" in out
+    # noise-free, no black level: over a period of shifts the patterns' mean is the full image's half, exactly
+    rows = re.findall(r"at ([\d.]+) mm, channel 0: .*pattern mean / full ([\d.]+) \(expected ([\d.]+)\)", out)
+    assert [float(r[0]) for r in rows] == [0.0, 0.5, 1.0]
+    assert all(float(r[1]) == pytest.approx(0.5, abs=1e-3) and float(r[2]) == 0.5 for r in rows)
+
+
+def test_a_noisy_sweep_separates_without_bias(tmp_path):
+    # The default rig's shot and read noise on two cross-sections, separated by the fit estimator, against the
+    # same sweep without noise: per cross-section the mean difference of the direct part is within four of its
+    # standard errors (the max/min estimator would be biased up by the noise; the fit is not).
+    args = ["simulate", "--size", "30x20", "--slice-spacing", "0.5", "--slice", "0.1,0.9,0.3", "--slice", "0.5,0.8,0.3"]
+    for name, noise in (("noisy", []), ("clean", ["--no-noise"])):
+        assert main([*args, *noise, "--out", str(tmp_path / name)]) == 0
+        assert main(["separate", str(tmp_path / name), "--estimator", "fit", "--out", str(tmp_path / f"{name}-sep")]) == 0
+    noisy, clean = (tifffile.imread(tmp_path / f"{n}-sep" / "direct.tiff").astype(float) for n in ("noisy", "clean"))
+    assert noisy.shape == clean.shape == (2, 20, 30)
+    for i in range(2):
+        lit = clean[i] > 0.05 * clean[i].max()
+        d = (noisy[i] - clean[i])[lit]
+        assert abs(d.mean()) < 4 * d.std() / np.sqrt(d.size), (i, d.mean(), d.std())
+        assert d.std() < 0.1 * clean[i][lit].mean()  # and the noise is the rig's, a few per cent, not a failure
 
 
 def _sweep_toml(folder, sweep_lines, patterns_extra=""):
@@ -74,7 +103,8 @@ width_px = 4
 
 
 @pytest.mark.parametrize("lines, extra, key", [
-    ('positions_mm = [0.0, 1.0]\nimages = [["a.tiff", "b.tiff"], ["a.tiff", "b.tiff"]]', 'images = ["a.tiff", "b.tiff"]', "patterns.images"),
+    ('positions_mm = [0.0, 1.0]\nimages = [["a.tiff", "b.tiff"], ["a.tiff", "b.tiff"]]', 'images = ["a.tiff", "b.tiff"]',
+     "patterns.images"),
     ('positions_mm = [1.0, 0.0]\nimages = [["a.tiff", "b.tiff"], ["a.tiff", "b.tiff"]]', "", "sweep.positions_mm"),
     ('positions_mm = []\nimages = []', "", "sweep.positions_mm"),
     ('positions_mm = [0.0, 1.0]\nimages = [["a.tiff", "b.tiff"]]', "", "sweep.images"),

@@ -7,18 +7,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import analysed_milk, skip_or_fail
 
 from scatterscope import Geometry, Pattern
 from scatterscope.fit import CaptureModel, separated_components
 from scatterscope.viewer import angular, read_viewer_data, recombine
 
+from conftest import skip_or_fail
+
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
-@pytest.fixture(scope="module")
-def analysis(tmp_path_factory):
-    return analysed_milk(tmp_path_factory.mktemp("viewer"))
+pytestmark = pytest.mark.xdist_group("milk")
+
+
+@pytest.fixture
+def analysis(milk_analysis):
+    return milk_analysis
 
 
 def test_bounce_shares_recombine_to_the_modelled_separation():

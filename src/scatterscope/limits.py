@@ -26,6 +26,8 @@ LIMITS = {
     "blur": 100.0,  # --blur, px: beyond a few periods the stripes are washed out
     "sigma_t_px": 20.0,  # extinction per pixel: beyond it the beam dies within 1/20 px of the entry
     "g": 0.99,  # |g|: the phase function's tables resolve lobes down to about 1 degree
+    "workers": 1024,  # batch --workers: local worker processes (each of them a Python process, ~150 MB)
+    "threads": 1024,  # batch --threads-per-worker
 }
 
 

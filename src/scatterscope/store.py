@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["MARKER", "OutputError", "OutputExistsError", "check_output", "output_folder", "write_tiff", "write_png", "write_toml", "write_lightfield"]
+__all__ = ["MARKER", "OutputError", "OutputExistsError", "check_output", "output_folder", "write_tiff", "write_png",
+           "write_toml", "write_lightfield"]
 
 
 MARKER = ".scatterscope-output"  # in every folder output_folder makes: what --force may replace
@@ -62,7 +63,7 @@ def check_output(path, *, force=False, inputs=()):
     if not target.is_dir():
         raise OutputError(f"{path}: --out is an existing file; scatterscope replaces only folders it wrote")
     if not force:
-        raise OutputExistsError(f"{path}: output exists; use --force to replace it")
+        raise OutputExistsError(f"{path}: --out exists; use --force to replace it")
     if not (target / MARKER).is_file():
         raise OutputError(f"{path}: --force replaces only a folder scatterscope wrote (it holds {MARKER}); "
                           "this one does not, and is kept")

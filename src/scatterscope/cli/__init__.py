@@ -16,16 +16,17 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..analysis import capture_slab
+from ..batch import BatchError
 from ..capture import CaptureError, read_capture
 from ..fit import AnalysisError
 from ..limits import LIMITS, LimitError
 from ..patterns import PatternSet
-from ..store import OutputError, check_output, output_folder, write_lightfield, write_png, write_tiff, write_toml
 from ..report import summary_text
+from ..store import OutputError, check_output, output_folder, write_lightfield, write_png, write_tiff, write_toml
 from ..transport import render_bounces, render_mc
-from ..analysis import capture_slab
 from ..transport.slab import render_slab
-from . import analysis, info, lab, separation
+from . import analysis, batch, info, lab, separation
 from ._args import UsageError, count, index_arg, medium_args, medium_in_px, size
 
 DEMO_MEDIUM = {"sigma_t": 0.5, "albedo": 0.8, "g": 0.3}
@@ -46,10 +47,12 @@ def _parser():
     r = sub.add_parser("render", help="render per-bounce images and light fields of the plane model for a capture's geometry")
     r.add_argument("capture", help="capture folder (with capture.toml)")
     medium_args(r)
-    r.add_argument("--bounces", type=count("bounces"), default=8, help=f"number of bounce images K (default 8, at most {LIMITS['bounces']})")
+    r.add_argument("--bounces", type=count("bounces"), default=8,
+                   help=f"number of bounce images K (default 8, at most {LIMITS['bounces']})")
     r.add_argument("--model", choices=("plane", "slab"), default="plane",
                    help="the paper's plane model (default) or the finite-height slab (needs medium.height_mm; Monte Carlo)")
-    r.add_argument("--method", choices=("solver", "mc"), default="solver", help="plane model: deterministic solver (default) or Monte Carlo")
+    r.add_argument("--method", choices=("solver", "mc"), default="solver",
+                   help="plane model: deterministic solver (default) or Monte Carlo")
     index_arg(r)
     r.add_argument("--phase", choices=("paper", "flatland"), default="paper", help="in-plane phase function (default: the paper's)")
     r.add_argument("--angles", type=count("angles"), default=64, help=f"solver: direction bins (default 64, at most {LIMITS['angles']})")
@@ -77,6 +80,7 @@ def _parser():
     separation.add_parsers(sub)
     analysis.add_parsers(sub)
     analysis.add_report_parser(sub)
+    batch.add_parsers(sub)
 
     d = sub.add_parser("demo", help="simulate the built-in milk-like capture, analyse it, and compare with the truth")
     d.add_argument("--out", type=Path, default=Path("demo-out"), help="output folder (default demo-out)")
@@ -204,23 +208,28 @@ def main(argv=None):
             # the inputs are bounded (limits.py) and every refusal is the tool's own line: what NumPy
             # still says of an overflow or an empty mean is about a value the checks already handle
             warnings.simplefilter("ignore", RuntimeWarning)
-            {"render": cmd_render, "patterns": cmd_patterns, "info": info.info, "simulate": lab.simulate_capture,
-             "plan": lab.plan_widths, "separate": separation.run_separate, "analyze": analysis.run_analyze,
-             "report": analysis.run_report, "demo": cmd_demo}[args.command](args)
-    except (UsageError, CaptureError, OutputError, LimitError) as exc:
+            done = {"render": cmd_render, "patterns": cmd_patterns, "info": info.info, "simulate": lab.simulate_capture,
+                    "plan": lab.plan_widths, "separate": separation.run_separate, "analyze": analysis.run_analyze,
+                    "report": analysis.run_report, "demo": cmd_demo, "batch": batch.run_batch}[args.command](args)
+    except (UsageError, CaptureError, OutputError, LimitError, BatchError) as exc:
         print(f"scatterscope: error: {exc}", file=sys.stderr)
         return 2
     except AnalysisError as exc:
         print(f"scatterscope: cannot analyse: {exc} (--force writes the results anyway)", file=sys.stderr)
         return 3
+    except OSError as exc:  # the system's, not the input's: a full disk, a folder without write permission
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"scatterscope: error: {where}{exc.strerror or exc}; nothing was written", file=sys.stderr)
+        return 1
     except KeyboardInterrupt as exc:
         name = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
-        print(f"scatterscope: interrupted ({name}); nothing was written", file=sys.stderr)
+        kept = "each finished capture is kept: run it again to go on" if args.command == "batch" else "nothing was written"
+        print(f"scatterscope: interrupted ({name}); {kept}", file=sys.stderr)
         return 143 if isinstance(exc, Terminated) else 130
     finally:
         if handles:
             signal.signal(signal.SIGTERM, previous)
-    return 0
+    return done if args.command == "batch" else 0  # a batch's exit code: how many captures failed
 
 
 if __name__ == "__main__":

@@ -6,12 +6,10 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
-
 from ..capture import read_capture
 from ..separate import ESTIMATORS, separate
-from ..store import output_folder, write_png, write_tiff
-from ..viz import preview
+from ..store import output_folder
+from ..writers import write_separation, write_volume
 
 
 def add_parsers(sub):
@@ -21,31 +19,6 @@ def add_parsers(sub):
                    help="stripes: the paper's max/min (default) or a least-squares fit over the shifts (no noise bias)")
     s.add_argument("--out", type=Path, help="output folder (default: separate-<capture name>)")
     s.add_argument("--force", action="store_true", help="replace an existing output folder")
-
-
-def _image(array):
-    """(rows, cols, 1) to (rows, cols) for grey; RGB stays (rows, cols, 3)."""
-    return array[..., 0] if array.shape[-1] == 1 else array
-
-
-def write_separation(folder, sep, stem=""):
-    """``single``, ``multiple`` (float32 TIFF), their PNG previews and ``mask.tiff`` (1 = masked)."""
-    for name, array in (("single", sep.single), ("multiple", sep.multiple)):
-        write_tiff(folder / f"{stem}{name}.tiff", _image(array))
-        write_png(folder / f"{stem}{name}.png", preview(_image(array)))
-    write_tiff(folder / f"{stem}mask.tiff", _image(sep.mask).astype(np.float32))
-
-
-def write_volume(folder, seps):
-    """A swept capture: ``direct.tiff``, ``global.tiff`` and ``mask.tiff`` with one page per cross-section.
-
-    The previews put the cross-sections side by side on one common scale.
-    """
-    for name, part in (("direct", "single"), ("global", "multiple")):
-        pages = np.stack([_image(getattr(sep, part)) for sep in seps])
-        write_tiff(folder / f"{name}.tiff", pages)
-        write_png(folder / f"{name}.png", preview(np.concatenate(list(pages), axis=1)))
-    write_tiff(folder / "mask.tiff", np.stack([_image(sep.mask) for sep in seps]).astype(np.float32))
 
 
 def run_separate(args):
