@@ -37,12 +37,12 @@ def mitsuba():
 
 @pytest.fixture(scope="session")
 def milk_analysis(tmp_path_factory):
-    """A small noise-free milk (0.5 /mm, 0.8, 0.3; 40 x 30) simulated and analysed once per worker, for the report's
+    """A small noise-free milk (0.5 /mm, 0.8, 0.3; 32 x 24) simulated and analysed once per worker, for the report's
     and the viewer's tests (their group, ``xdist_group`` "milk", runs on one worker: ``--dist loadgroup``)."""
     from scatterscope.cli import main
 
     root = tmp_path_factory.mktemp("milk")
-    assert main(["simulate", "--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3", "--size", "40x30",
+    assert main(["simulate", "--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3", "--size", "32x24",
                  "--no-noise", "--bits", "32", "--blur", "0", "--out", str(root / "cap")]) == 0
     assert main(["analyze", str(root / "cap"), "--out", str(root / "an")]) == 0
     return root / "an"

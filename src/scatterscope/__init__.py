@@ -1,13 +1,24 @@
 """scatterscope: bounce-by-bounce analysis of light scattering in translucent media."""
 
+__version__ = "0.1.0"  # before the imports: the writers record it
+
+from .analysis import Result, analyze
+from .batch import BatchError, batch  # the function; its module stays importable as scatterscope.batch
+from .capture import Capture, CaptureError, read_capture
+from .fit import AnalysisError
 from .geometry import Geometry, Pattern
+from .limits import LimitError
 from .medium import Medium
 from .phase import PlanePhase, flatland_hg, henyey_greenstein, inplane_share
+from .separate import Separation, separate
+from .simulate import Rig, simulate
+from .store import OutputError
 from .transport import Bounces, MCResult, beam_fluence, render_bounces, render_mc
-
-__version__ = "0.1.0"
+from .transport.slab import Slab, render_slab
 
 __all__ = [
+    "analyze", "Result", "batch", "read_capture", "Capture", "separate", "Separation", "simulate", "Rig",
     "Geometry", "Pattern", "Medium", "PlanePhase", "henyey_greenstein", "flatland_hg", "inplane_share",
-    "Bounces", "MCResult", "beam_fluence", "render_bounces", "render_mc",
+    "Bounces", "MCResult", "beam_fluence", "render_bounces", "render_mc", "Slab", "render_slab",
+    "CaptureError", "AnalysisError", "LimitError", "OutputError", "BatchError",
 ]

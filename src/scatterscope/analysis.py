@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .capture import Capture, read_capture
 from .fit import (
     AnalysisError,
     CaptureModel,
@@ -223,7 +224,8 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
 
     Parameters
     ----------
-    capture : Capture
+    capture : Capture or path-like
+        A capture, or its folder (read with ``read_capture``).
     model : {"auto", "plane", "slab"}
         The forward model; ``auto`` is the slab when the capture gives
         ``medium.height_mm`` and a pixel size, else the paper's plane.
@@ -247,6 +249,8 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
     -------
     Result
     """
+    if not isinstance(capture, Capture):
+        capture = read_capture(capture)
     if capture.sweep is not None:
         raise AnalysisError("a swept capture holds an inhomogeneous object: separate it (scatterscope separate); "
                             "the analysis fits one homogeneous medium")
