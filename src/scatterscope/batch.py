@@ -21,7 +21,7 @@ from .capture import CaptureError, read_capture
 from .fit import AnalysisError
 from .limits import LimitError
 from .report import PARAMETERS
-from .store import MARKER, OutputError, output_folder
+from .store import MARKER, OutputError, mark, output_folder
 from .writers import inputs_record, write_analysis
 
 __all__ = ["BatchError", "batch", "check_batch", "local_client", "read_list", "COLUMNS"]
@@ -77,7 +77,7 @@ def _check_out(out, captures):
 def _make_out(out, names):
     """``OUT`` made and marked as a batch's; what an interrupted batch left there removed."""
     out.mkdir(parents=True, exist_ok=True)
-    (out / MARKER).write_text(json.dumps({"format": "scatterscope-output/1", "written_by": "scatterscope batch"}) + "\n")
+    mark(out, "scatterscope batch")
     for name in names:  # what an interrupted batch's workers left: output_folder's temporary and old folders
         for stale in out.glob(f".{name}.*"):
             shutil.rmtree(stale, ignore_errors=True)

@@ -70,6 +70,11 @@ def check_output(path, *, force=False, inputs=()):
     return target
 
 
+def mark(folder, written_by="scatterscope"):
+    """Write ``MARKER`` into ``folder``: scatterscope wrote it, so ``--force`` may replace it."""
+    (Path(folder) / MARKER).write_text(json.dumps({"format": "scatterscope-output/1", "written_by": written_by}) + "\n")
+
+
 @contextmanager
 def output_folder(path, *, force=False, inputs=()):
     """Yield a temporary folder that becomes ``path`` only if the block succeeds.
@@ -86,7 +91,7 @@ def output_folder(path, *, force=False, inputs=()):
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
         yield tmp
-        (tmp / MARKER).write_text(json.dumps({"format": "scatterscope-output/1", "written_by": "scatterscope"}) + "\n")
+        mark(tmp)
         old = None
         if target.exists():
             old = target.with_name(f".{target.name}.old")
