@@ -247,7 +247,7 @@ def slab_analysis(tmp_path_factory):
     root = tmp_path_factory.mktemp("slab")
     assert main(["simulate", "--model", "slab", "--height", "4", "--sheet", "1.5,2.5", "--sigma-t", "0.5",
                  "--albedo", "0.8", "--g", "0.3", "--size", "40x30", "--no-noise", "--bits", "32", "--blur", "0",
-                 "--projector-black", "0", "--photons", "8000000", "--out", str(root / "cap")]) == 0
+                 "--projector-black", "0", "--photons", "3000000", "--out", str(root / "cap")]) == 0
     assert main(["analyze", str(root / "cap"), "--out", str(root / "an")]) == 0
     return root
 
@@ -264,8 +264,8 @@ def test_slab_analysis_recovers_its_own_capture(slab_analysis):
     record = json.loads((slab_analysis / "an" / "result.json").read_text())
     assert record["model"] == "slab"
     ch = record["channels"][0]
-    # The targets. Measured 0.5012 /mm, 0.7985, 0.3025 (the model's Monte Carlo, 2e6 photons,
-    # and the capture's, 8e6, limit it; docs/analysis.md)
+    # The targets. Measured 0.5015 /mm, 0.7983, 0.3028 (the model's Monte Carlo, 2e6 photons,
+    # and the capture's, 3e6, limit it: 8e6 gave 0.5012, 0.7985, 0.3025; docs/analysis.md)
     assert ch["sigma_t"] == pytest.approx(0.5, rel=0.005)
     assert ch["albedo"] == pytest.approx(0.8, abs=0.01) and ch["g"] == pytest.approx(0.3, abs=0.02)
     assert set(ch["compared"]) == {"plane"} and ch["compared"]["plane"]["albedo"] > ch["albedo"]
