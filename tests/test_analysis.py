@@ -86,26 +86,29 @@ def test_slanted_rays_are_analysed_as_straight_ones(tmp_path):
     assert ch["g"] == pytest.approx(0.3, abs=3e-3)
 
 
-def test_colour_channels_are_analysed_each_on_its_own(tmp_path, capsys):
-    # Three media in the R, G and B channels of one capture from the default rig (noise, blur 0.5 px, black
-    # level 0.01, 16 bits), each channel's seed its own; analysed by the command line with the fit estimator.
-    media = [("0.5", "0.8", "0.3"), ("0.3", "0.9", "0.5"), ("0.8", "0.7", "0.1")]
-    greys = [read_capture(simulate(tmp_path, f"c{i}", "--seed", str(i), "--size", "30x24",
-                                   medium=["--sigma-t", s, "--albedo", a, "--g", g])) for i, (s, a, g) in enumerate(media)]
-    rgb = tmp_path / "rgb"
-    rgb.mkdir()
-    (rgb / "capture.toml").write_text((greys[0].folder / "capture.toml").read_text())
-    for path in greys[0].named_images():
-        tifffile.imwrite(rgb / path.name, np.stack([tifffile.imread(g.folder / path.name) for g in greys], axis=-1),
-                         photometric="rgb")
-    out = tmp_path / "an"
-    assert main(["analyze", str(rgb), "--estimator", "fit", "--out", str(out)]) == 0
+def test_a_preset_in_colour_is_analysed_back_channel_by_channel_and_named(tmp_path, capsys):
+    # A published medium (White Grapefruit Juice, undiluted: sigma_t 0.52, 0.55, 0.81 /mm, albedo 0.97, 0.97, 0.93,
+    # g 0.55, 0.55, 0.57) simulated as one RGB capture by the default rig (noise, blur 0.5 px, black level 0.01,
+    # 16 bits) and analysed by the command line with the fit estimator, each channel on its own.
+    from scatterscope.media import preset
+
+    cap, out = tmp_path / "juice", tmp_path / "an"
+    assert main(["simulate", "--preset", "white grapefruit juice", "--size", "30x24", "--seed", "1", "--out", str(cap)]) == 0
+    truth = json.loads((cap / "truth" / "truth.json").read_text())
+    assert truth["preset"] == {"name": "White Grapefruit Juice", "concentration": 1.0}
+    assert tifffile.imread(cap / "stripe_00.tiff").shape == (24, 30, 3)
+    for t, m in zip(truth["channels"], preset("White Grapefruit Juice").media()):  # the table's own numbers, 1/mm
+        assert t["sigma_t"] == pytest.approx(m.sigma_t, rel=1e-12) and t["g"] == m.g
+    assert main(["analyze", str(cap), "--estimator", "fit", "--out", str(out)]) == 0
     record = json.loads((out / "result.json").read_text())
     assert record["estimator"] == "fit" and len(record["channels"]) == 3
-    for ch, (s, a, g) in zip(record["channels"], media):
+    for ch, t in zip(record["channels"], truth["channels"]):
         # the noisy single-channel capture's accuracy (test_analyze_a_realistic_capture), channel by channel
-        assert ch["sigma_t"] == pytest.approx(float(s), rel=0.01) and ch["albedo"] == pytest.approx(float(a), abs=0.01)
-        assert ch["g"] == pytest.approx(float(g), abs=0.03)
+        assert ch["sigma_t"] == pytest.approx(t["sigma_t"], rel=0.01) and ch["albedo"] == pytest.approx(t["albedo"], abs=0.01)
+        assert ch["g"] == pytest.approx(t["g"], abs=0.03)
+    best = record["presets"]["nearest"][0]  # what was measured, named, at the concentration simulated
+    assert best["name"] == "White Grapefruit Juice" and best["near"] and best["concentration"] == pytest.approx(1.0, rel=0.01)
+    assert record["presets"]["nearest"][1]["distance"] > 1.0 and "White Grapefruit Juice" in capsys.readouterr().out
     for c, name in enumerate("RGB"):  # a light field per channel, each of its own medium, in 1/mm
         with h5py.File(out / f"lightfield_{name}.h5") as f:
             assert f.attrs["unit"] == "1/mm" and f.attrs["scale_c"] == pytest.approx(record["channels"][c]["c"])

@@ -12,7 +12,7 @@ INTERVAL_METHOD = ("95 %: delta method on the final Gauss-Newton linearisation; 
 PARAMETERS = ("sigma_t", "sigma_s", "sigma_a", "albedo", "g")
 _COEFFICIENTS = {"sigma_t", "sigma_s", "sigma_a"}
 
-__all__ = ["RESULT_FORMAT", "result_record", "summary_text", "build_report"]
+__all__ = ["RESULT_FORMAT", "result_record", "presets_record", "summary_text", "build_report"]
 
 
 def _in_unit(name, value, px_per_unit):
@@ -29,6 +29,33 @@ def _estimate_record(estimate, px_per_unit, intervals=True):
         out["at_bound"] = [name for name in PARAMETERS if estimate.at_bound(name)]
     out["residual"] = estimate.residual
     return out
+
+
+def presets_record(channels, unit):
+    """The presets nearest the measured medium (``media.nearest``), ``None`` unless the unit is 1/mm."""
+    from .media import JENSEN, NEAR, SCALES, nearest
+
+    if unit != "1/mm":
+        return None
+    found = nearest([ch["sigma_t"] for ch in channels], [ch["albedo"] for ch in channels], [ch["g"] for ch in channels])
+    near = [m for m in found if m.distance <= NEAR]
+    weak = " (reduced scattering only: matched on the reduced albedo and colour, not g)" if near and near[0].source == JENSEN else ""
+    verdict = (f"nearest: {near[0].name} at concentration {near[0].concentration:.3g} (distance {near[0].distance:.2f}){weak}"
+               if near else f"no preset is near (the nearest, {found[0].name}, is at distance {found[0].distance:.2f} > {NEAR:g})")
+    return {"method": (f"RMS of the differences in albedo (over {SCALES['albedo']:g}) and g (over {SCALES['g']:g}) per channel "
+                       f"and in the log ratios of sigma_t of R and B to G (over {SCALES['ratio']:g}); reduced-only presets "
+                       f"compare the reduced albedo; a grey capture is compared with the G channel; near: <= {NEAR:g}; "
+                       "concentration: the geometric mean of the ratios of sigma_t"),
+            "nearest": [{"name": m.name, "source": m.source, "distance": m.distance, "concentration": m.concentration,
+                         "near": m.distance <= NEAR} for m in found],
+            "verdict": verdict}
+
+
+def _single_share(channel, geometry):
+    """Single scattering's share of the separated light over the beam, ``I1 / (I1 + IM)`` (paper Fig. 21: small when dense)."""
+    beam = geometry.beam_mask()
+    single, multiple = np.nansum(channel.single[beam]), np.nansum(channel.multiple[beam])
+    return float(single / (single + multiple)) if single + multiple > 0 else 0.0
 
 
 def result_record(result, capture):
@@ -53,13 +80,14 @@ def result_record(result, capture):
                           "relative_misfit": ch.landscape[2].tolist()},
             "naive": _estimate_record(ch.naive, result.px_per_unit, intervals=False),
             "compared": {name: _estimate_record(e, result.px_per_unit) for name, e in ch.compared.items()},
+            "single_share": _single_share(ch, geo),
             "diagnostics": list(ch.diagnostics),
         })
     return {"format": RESULT_FORMAT, "unit": result.unit, "capture": str(capture.folder), "model": result.model,
             "estimator": result.estimator, "pixel_size_mm": capture.pixel_size_mm, "interval_method": INTERVAL_METHOD,
             "geometry": {"region": list(geo.region), "entry": [list(p) for p in geo.entry],
                          "direction_deg": geo.direction_deg, "shape": list(geo.shape)},
-            "channels": channels,
+            "channels": channels, "presets": presets_record(channels, result.unit),
             "seconds": {k: round(v, 3) for k, v in result.seconds.items()}}
 
 
@@ -85,6 +113,8 @@ def summary_text(record, truth=None):
         lines.append(f"  projector blur {ch['projector_blur_px']:.2f} px; bounces summed: {ch['bounces']}; residuals: "
                      f"fit {res['fit']:.3g}, Eq. 9 {res['attenuation']:.3g}, naive {res['naive']:.3g}")
         lines += [f"  check: {d}" for d in ch["diagnostics"]]
+    if record.get("presets"):
+        lines += ["", f"media presets: {record['presets']['verdict']}"]
     return "\n".join(lines)
 
 
@@ -165,6 +195,12 @@ def build_report(folder):
             data = base64.b64encode((folder / "figures" / f"{stem}.png").read_bytes()).decode()
             parts.append(f"<figure><img alt='{html.escape(title)}' src='data:image/png;base64,{data}'>"
                          f"<figcaption>{html.escape(title)}</figcaption></figure>")
+    if record.get("presets"):
+        rows = "".join(f"<tr><td>{html.escape(m['name'])}</td><td>{m['distance']:.2f}</td><td>{m['concentration']:.3g}</td>"
+                       f"<td>{html.escape(m['source'].split(',')[0])}</td></tr>" for m in record["presets"]["nearest"])
+        parts.append(f"<h2>Nearest published media</h2><p>{html.escape(record['presets']['verdict'])}. Distance: "
+                     f"{html.escape(record['presets']['method'])}.</p><table><tr><th>preset</th><th>distance</th>"
+                     f"<th>concentration</th><th>source</th></tr>{rows}</table>")
     timing = "".join(f"<tr><td>{html.escape(k)}</td><td>{v:.2f} s</td></tr>" for k, v in record["seconds"].items())
     parts.append(f"<h2>Time per stage</h2><table>{timing}</table>")
     style = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}table{border-collapse:collapse}"
@@ -172,3 +208,80 @@ def build_report(folder):
              "figcaption{font-size:90%;color:#555}")
     (folder / "report.html").write_text(f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>scatterscope report"
                                         f"</title><style>{style}</style></head><body>{''.join(parts)}</body></html>\n")
+
+
+DILUTION_FORMAT = "scatterscope-dilution/1"
+
+
+def _line_record(line, name, intercept=None):
+    out = {name: line.slope, f"{name}_interval_95": list(line.slope_interval), "chi2": line.chi2, "dof": line.dof}
+    if intercept:
+        out.update({intercept: line.intercept, f"{intercept}_interval_95": list(line.intercept_interval)})
+    return out
+
+
+def dilution_record(series, captures):
+    """The ``dilution.json`` mapping of ``dilution.fit_series``'s ``series``; ``captures`` lists each capture given
+    (``name``, ``concentration``, ``status``, ``message``)."""
+    from . import dilution
+
+    names = ["R", "G", "B"] if len(series) == 3 else ["grey"]
+    channels = []
+    for name, s in zip(names, series):
+        channels.append({
+            "channel": name,
+            "scattering": _line_record(s.scattering, "sigma_s0"),
+            "absorption": _line_record(s.absorption, "sigma_a0", intercept="sigma_a_water"),
+            "g": {"mean": s.g_mean, "interval_95": list(s.g_interval), "p_value": s.g_p_value, "constant": s.g_constant},
+            "undiluted": {k: list(v) if isinstance(v, tuple) else v for k, v in s.undiluted.items()},
+            "points": {"concentration": s.concentrations.tolist(), "sigma_s": s.sigma_s.tolist(),
+                       "sigma_a": s.sigma_a.tolist(), "g": s.g.tolist(), "single_share": s.single_share.tolist()},
+            "single_not_dominant_at": s.dominated.tolist(),
+        })
+    return {"format": DILUTION_FORMAT, "unit": "1/mm", "method": " ".join(dilution.__doc__.split("\n\n", 1)[1].split()),
+            "single_dominates_above": dilution.DOMINANT, "captures": captures, "channels": channels}
+
+
+def dilution_text(record):
+    """The terminal summary of a dilution series."""
+    lines = [f"scatterscope dilution: {len(record['captures'])} captures, coefficients in 1/mm (95 % intervals)"]
+    for cap in record["captures"]:
+        if cap["status"] != "analysed":
+            lines.append(f"  c = {cap['concentration']:g}: {cap['name']} left out: {cap['message']}")
+    for ch in record["channels"]:
+        sc, ab, g, un = ch["scattering"], ch["absorption"], ch["g"], ch["undiluted"]
+        lines += [f" channel {ch['channel']}",
+                  f"  sigma_s0 {sc['sigma_s0']:.5g} [{sc['sigma_s0_interval_95'][0]:.5g}, {sc['sigma_s0_interval_95'][1]:.5g}]"
+                  f"  sigma_a0 {ab['sigma_a0']:.5g} [{ab['sigma_a0_interval_95'][0]:.5g}, {ab['sigma_a0_interval_95'][1]:.5g}]"
+                  f"  water sigma_a {ab['sigma_a_water']:.3g} [{ab['sigma_a_water_interval_95'][0]:.3g}, "
+                  f"{ab['sigma_a_water_interval_95'][1]:.3g}]",
+                  f"  g {g['mean']:.4f} [{g['interval_95'][0]:.4f}, {g['interval_95'][1]:.4f}], "
+                  + ("constant" if g["constant"] else "NOT constant") + f" (p = {g['p_value']:.2g})",
+                  f"  undiluted: sigma_t {un['sigma_t']:.5g}, albedo {un['albedo']:.4f}, g {un['g']:.4f}"]
+        if ch["single_not_dominant_at"]:
+            lines.append(f"  single scattering no longer dominates at c = {', '.join(f'{c:g}' for c in ch['single_not_dominant_at'])}")
+    return "\n".join(lines)
+
+
+def build_dilution_report(folder, series):
+    """``report.html`` and ``figures/dilution.png/.svg`` of a dilution folder (its ``dilution.json`` written)."""
+    import base64
+    import html
+    import json
+
+    from . import viz
+
+    record = json.loads((folder / "dilution.json").read_text())
+    (folder / "figures").mkdir(exist_ok=True)
+    viz.plot_dilution(series, [ch["channel"] for ch in record["channels"]], folder / "figures" / "dilution")
+    data = base64.b64encode((folder / "figures" / "dilution.png").read_bytes()).decode()
+    rows = "".join(f"<tr><td>{html.escape(c['name'])}</td><td>{c['concentration']:g}</td><td>{html.escape(c['status'])}</td>"
+                   f"<td>{html.escape(c.get('message') or '')}</td></tr>" for c in record["captures"])
+    body = (f"<h1>scatterscope dilution series</h1><p>{html.escape(record['method'])}</p>"
+            f"<table><tr><th>capture</th><th>concentration</th><th>status</th><th>note</th></tr>{rows}</table>"
+            f"<pre>{html.escape(dilution_text(record))}</pre>"
+            f"<figure><img alt='coefficients against concentration' src='data:image/png;base64,{data}'>"
+            "<figcaption>Each coefficient against the concentration, with the fitted lines; open points: single "
+            "scattering no longer dominates there.</figcaption></figure>")
+    (folder / "report.html").write_text("<!DOCTYPE html><html><head><meta charset='utf-8'><title>scatterscope dilution"
+                                        f"</title></head><body>{body}</body></html>\n")

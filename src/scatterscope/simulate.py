@@ -17,10 +17,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .geometry import Geometry, Pattern
+from .phase import PlanePhase
 from .transport import render_bounces
 from .transport.slab import render_slab, slab_orders
 
-__all__ = ["Rig", "Simulation", "simulate", "simulate_sweep", "default_geometry"]
+__all__ = ["Rig", "Simulation", "simulate", "simulate_sweep", "simulate_colour", "default_geometry"]
 
 
 @dataclass(frozen=True)
@@ -146,7 +147,8 @@ class Simulation:
     def images(self):
         """The pattern images as ``Capture.frames`` would give them: float, black level off, NaN where clipped."""
         for raw in self.frames:
-            image = raw.astype(np.float64)[..., None]
+            image = raw.astype(np.float64)
+            image = image[..., None] if image.ndim == 2 else image
             if self.rig.bits != 32:
                 image[image >= self.rig.range] = np.nan
             yield image - self.rig.camera_black
@@ -241,10 +243,36 @@ def simulate_sweep(media, geometry, *, width, shifts, kind="stripes", rig=Rig(),
     return sims
 
 
+def simulate_colour(media, geometry, **options):
+    """An RGB capture: ``media`` holds the R, G and B channels' ``Medium`` (1/px).
+
+    The channels are exposed alike (one scale, set by the brightest), as one
+    camera sees them; ``options`` are ``simulate_sweep``'s. The returned
+    ``Simulation`` holds ``frames``, ``full``, ``clean`` and ``bounces`` with a
+    last axis of 3 channels; ``bounces`` runs to the longest channel's count,
+    zero beyond a channel's own.
+    """
+    sims = simulate_sweep(list(media), geometry, **options)
+    most = max(sim.bounces.shape[0] for sim in sims)
+    bounces = np.zeros((most,) + sims[0].bounces.shape[1:] + (len(sims),), np.float32)
+    for c, sim in enumerate(sims):
+        bounces[: sim.bounces.shape[0], ..., c] = sim.bounces
+    first = sims[0]
+    return Simulation(geometry, first.patterns, [np.stack(f, axis=-1) for f in zip(*(s.frames for s in sims))],
+                      np.stack([s.full for s in sims], axis=-1), np.stack([s.clean for s in sims], axis=-1), bounces,
+                      first.scale, first.rig)
+
+
 def _light(medium, geometry, patterns, black, *, tol=1e-5, max_bounces=200, n_angles=64, supersample=2):
     """The pattern images (projector black level mixed in) and the full-illumination bounces, model units."""
     full = render_bounces(medium, geometry, bounces=max_bounces, tol=tol, n_angles=n_angles,
                           supersample=supersample).images(medium.sigma_s)
+    energy = full.sum(axis=(1, 2))
+    if not (np.isfinite(energy).all() and energy[-1] <= 1e-3 * energy.sum()):  # stopped far from converging
+        gain = medium.albedo * PlanePhase(medium.g).share
+        raise ValueError(f"the plane model's bounces do not converge for this medium (albedo {medium.albedo:.4g} times "
+                         f"the in-plane share {PlanePhase(medium.g).share:.3g} of g = {medium.g:g} is {gain:.3g}: above about "
+                         "0.68 the paper's phase function gains light at every bounce, docs/model.md); use --model slab")
     lit = np.stack([render_bounces(medium, geometry, bounces=full.shape[0], pattern=p, n_angles=n_angles,
                                    supersample=supersample).total(medium.sigma_s) for p in patterns])
     return (1.0 - black) * lit + black * full.sum(axis=0), full

@@ -109,11 +109,11 @@ def output_folder(path, *, force=False, inputs=()):
                     parent.rmdir()
 
 
-def write_tiff(path, image):
-    """Write a float32, linear, single-page TIFF."""
+def write_tiff(path, image, rgb=False):
+    """Write a float32, linear TIFF: grey pages, or one RGB image ``(rows, cols, 3)`` with ``rgb``."""
     import tifffile
 
-    tifffile.imwrite(path, np.asarray(image, dtype=np.float32), photometric="minisblack")
+    tifffile.imwrite(path, np.asarray(image, dtype=np.float32), photometric="rgb" if rgb else "minisblack")
 
 
 def write_png(path, image):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["preview", "plot_width_study", "plot_separation", "plot_attenuation", "plot_bounce_profiles",
-           "plot_lightfields", "plot_landscape", "bounce_profiles"]
+           "plot_lightfields", "plot_landscape", "bounce_profiles", "plot_dilution"]
 
 
 def preview(image, percentile=99.5, gamma=2.2, min_side=240):
@@ -201,3 +201,31 @@ def plot_landscape(g, sigma_s, misfit, best, stem, unit="1/px"):
     fig.tight_layout()
     _save(fig, stem)
     return {"g": np.asarray(g), "sigma_s": np.asarray(sigma_s), "misfit": np.asarray(misfit)}
+
+
+def plot_dilution(series, names, stem):
+    """Each coefficient of a dilution series against the concentration: the analyses' points with their 95 %
+    intervals and the fitted lines (``dilution.fit_series``); flagged points (single scattering not dominant) open."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(13.0, 3.8), dpi=110)
+    colours = {"R": "#D55E00", "G": "#009E73", "B": "#0072B2"}
+    drawn = {}
+    for s, name in zip(series, names):
+        colour = colours.get(name, LINES[0])
+        c = np.linspace(0.0, s.concentrations.max() * 1.05, 50)
+        open_ = s.single_share < 0.5
+        for ax, key, line in zip(axes, ("sigma_s", "sigma_a", "g"), (s.scattering, s.absorption, None)):
+            y, err = getattr(s, key), 1.959963984540054 * s.errors[key]
+            for mask, face in ((~open_, colour), (open_, "none")):
+                ax.errorbar(s.concentrations[mask], y[mask], yerr=err[mask], fmt="o", color=colour, mfc=face, ms=5, capsize=3)
+            fit = line.at(c) if line is not None else np.full_like(c, s.g_mean)
+            ax.plot(c, fit, "-", color=colour, lw=1.2, label=name)
+            drawn[(name, key)] = (s.concentrations, y, c, fit)
+    for ax, label in zip(axes, ("sigma_s (1/mm) = c sigma_s0", "sigma_a (1/mm) = sigma_a,w + c sigma_a0", "g (constant?)")):
+        ax.set_xlabel("concentration c")
+        ax.set_title(label, fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, stem)
+    return drawn

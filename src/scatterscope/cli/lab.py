@@ -11,9 +11,10 @@ import numpy as np
 
 from ..capture import Capture, read_capture, write_capture
 from ..limits import LIMITS
+from ..media import preset
 from ..plan import width_study
 from ..separate import ESTIMATORS
-from ..simulate import Rig, default_geometry, simulate_sweep
+from ..simulate import Rig, default_geometry, simulate_colour, simulate_sweep
 from ..store import check_output, output_folder, write_tiff
 from ..viz import plot_width_study
 from ._args import UsageError, blur, count, index_arg, medium_args, medium_in_px, number, pair, size, stripe_width, triple
@@ -22,6 +23,10 @@ from ._args import UsageError, blur, count, index_arg, medium_args, medium_in_px
 def add_parsers(sub):
     sm = sub.add_parser("simulate", help="simulate a capture folder (and its truth/) with the plane or slab model and a realistic rig")
     medium_args(sm, required=False)
+    pr = sm.add_argument_group("a published medium instead (an RGB capture; `scatterscope media list`)")
+    pr.add_argument("--preset", help='preset name, e.g. "White Grapefruit Juice"; --g overrides its g (needed for Jensen et al.)')
+    pr.add_argument("--concentration", type=number, default=1.0,
+                    help="volume fraction of the preset in water: sigma_s and sigma_a scale with it (default 1, undiluted)")
     tank = sm.add_argument_group("the forward model")
     tank.add_argument("--model", choices=("plane", "slab"), default="plane",
                       help="the paper's plane (default) or the finite-height tank, by Monte Carlo")
@@ -148,10 +153,12 @@ def _tank(args, plan):
         raise UsageError(f"simulate: {exc} (--height {plan.height_mm:g} mm, --sheet {plan.sheet_mm})") from None
 
 
-def write_simulation(folder, plan, sims, media, rig, seconds, slab=None, photons=None):
+def write_simulation(folder, plan, sims, media, rig, seconds, slab=None, photons=None, preset=None):
     """The capture folder and its ``truth/``: parameters and true images in DN above black.
 
-    A swept capture's truth images are multi-page TIFFs, one page per cross-section.
+    A swept capture's truth images are multi-page TIFFs, one page per cross-section. A colour
+    capture (``preset``: its name and concentration) has one simulation of three channels,
+    ``media`` R, G, B, and truth per channel.
     """
     images = {}
     for (_, part), sim in zip(plan.slices(), sims):
@@ -163,16 +170,17 @@ def write_simulation(folder, plan, sims, media, rig, seconds, slab=None, photons
     sim = sims[0]
     if len(sims) == 1:
         for k, image in enumerate(sim.bounces[:6], start=1):
-            write_tiff(truth / f"bounce_{k}.tiff", image)
+            write_tiff(truth / f"bounce_{k}.tiff", image, rgb=preset is not None)
     for name in ("single", "multiple", "all"):
         pages = [s.bounces.sum(axis=0) if name == "all" else getattr(s, name) for s in sims]
-        write_tiff(truth / f"{name}.tiff", pages[0] if len(pages) == 1 else np.stack(pages))
+        write_tiff(truth / f"{name}.tiff", pages[0] if len(pages) == 1 else np.stack(pages), rgb=preset is not None)
     record = {
         "format": "scatterscope-truth/1", "model": "plane" if slab is None else "slab",
         "phase": "paper" if slab is None else "henyey-greenstein 3-D", "unit": plan.unit,
-        **_medium_record(media[0], plan.to_px(1.0)),
+        **(_medium_record(media[0], plan.to_px(1.0)) if preset is None else
+           {"preset": preset, "channels": [{"channel": c, **_medium_record(m, plan.to_px(1.0))} for c, m in zip("RGB", media)]}),
         "scale_dn_per_unit_light": sim.scale, "bounces_rendered": int(sim.bounces.shape[0]),
-        "energy_per_bounce": [float(e) for e in sim.bounces.sum(axis=(1, 2)) / sim.bounces.sum()],
+        "energy_per_bounce": (sim.bounces.sum(axis=(1, 2)) / sim.bounces.sum(axis=(0, 1, 2))).tolist(),
         "rig": asdict(rig),
         "patterns": {"kind": plan.kind, "width_px": plan.width_px, "shift_px": plan.shift_px,
                      "shifts": [p.shift for p in sim.patterns]},
@@ -229,6 +237,36 @@ def plan_widths(args):
     print(f"recommended stripe width: {study.recommended:g} px; wrote plan.json and width_study.png/.svg to {args.out}")
 
 
+def _preset_media(args, plan):
+    """The R, G, B media of ``--preset`` at ``--concentration``, 1/px."""
+    if args.slice or args.sigma_t is not None or args.albedo is not None:
+        raise UsageError("simulate: --preset gives the medium; drop --slice, --sigma-t and --albedo (--g may override its g)")
+    if plan.pixel_size_mm is None:
+        raise UsageError("simulate: --preset's coefficients are in 1/mm; give --pixel-size > 0 mm")
+    try:
+        chosen = preset(args.preset)
+    except KeyError as exc:
+        raise UsageError(f"simulate: --preset: {exc.args[0]}") from None
+    if chosen.g is None and args.g is None:
+        raise UsageError(f"simulate: --preset {args.preset!r}: Jensen et al. publish only sigma_s (1 - g), so g is "
+                         "not known; give --g")
+    try:
+        media = chosen.media(args.concentration, args.g)
+    except ValueError as exc:
+        raise UsageError(f"simulate: --preset / --concentration: {exc}") from None
+    in_px = []
+    for name, m in zip("RGB", media):
+        if m.albedo <= 0:
+            raise UsageError(f"simulate: --preset {args.preset!r}: its {name} channel scatters nothing (sigma_s = 0), "
+                             "so the camera would see nothing there")
+        try:
+            in_px.append(medium_in_px(plan, m.sigma_t, m.albedo, m.g))
+        except UsageError as exc:
+            raise UsageError(f"simulate: --preset {args.preset!r} at --concentration {args.concentration:g}, "
+                             f"channel {name}: {exc}") from None
+    return in_px
+
+
 def _media(args):
     """The coefficients of each cross-section: ``--slice`` values, or the one medium."""
     given = [v is not None for v in (args.sigma_t, args.albedo, args.g)]
@@ -244,23 +282,27 @@ def _media(args):
 def simulate_capture(args, inner=None):
     """``scatterscope simulate``; with ``inner`` the capture is written to ``--out/inner`` inside a new ``--out``."""
     rig = _rig(args)
-    values = _media(args)
+    values = None if args.preset else _media(args)
     inputs = _inputs(args)
     check_output(args.out, force=args.force, inputs=inputs)
-    plan = lab_plan(args, rig, slices=len(values))
-    media = [medium_in_px(plan, *v) for v in values]
+    plan = lab_plan(args, rig, slices=1 if values is None else len(values))
+    media = _preset_media(args, plan) if values is None else [medium_in_px(plan, *v) for v in values]
     slab = _tank(args, plan)
+    options = {"width": plan.width_px, "shifts": len(plan.images), "kind": plan.kind, "rig": rig, "slab": slab,
+               "photons": args.photons}
     try:
         start = time.perf_counter()
-        sims = simulate_sweep(media, plan.geometry, width=plan.width_px, shifts=len(plan.images), kind=plan.kind, rig=rig,
-                              slab=slab, photons=args.photons)
+        sims = [simulate_colour(media, plan.geometry, **options)] if values is None else \
+            simulate_sweep(media, plan.geometry, **options)
     except ValueError as exc:
         raise UsageError(f"simulate: {exc}") from None
     with output_folder(args.out, force=args.force, inputs=inputs) as tmp:
         if inner is not None:
             (tmp / inner).mkdir()
         write_simulation(tmp if inner is None else tmp / inner, plan, sims, media, rig,
-                         seconds=time.perf_counter() - start, slab=slab, photons=args.photons)
+                         seconds=time.perf_counter() - start, slab=slab, photons=args.photons,
+                         preset=None if values is not None else {"name": preset(args.preset).name,
+                                                                  "concentration": args.concentration})
     where = f" at {len(sims)} cross-sections" if len(sims) > 1 else ""
     print(f"simulated {len(sims[0].frames)} {plan.kind} images{where} ({sims[0].bounces.shape[0]} bounces, "
           f"scale {sims[0].scale:.4g} DN per unit light) into {args.out}; truth in {args.out / 'truth'}")
