@@ -101,7 +101,7 @@ def test_every_preset_is_plausible_and_sourced():
 
 def test_a_preset_dilutes_linearly_and_a_reduced_one_needs_g():
     milk = preset("regular-milk")  # names: case, spaces and punctuation ignored
-    full, diluted = milk.media(), milk.media(0.02, per_mm=0.5)  # 0.5 mm per pixel: 1/px
+    full, diluted = milk.media(), milk.media(0.02, unit_mm=0.5)  # 0.5 mm per pixel: 1/px
     for f, d in zip(full, diluted):
         assert d.sigma_t == pytest.approx(f.sigma_t * 0.02 * 0.5, rel=1e-12)
         assert d.albedo == pytest.approx(f.albedo, rel=1e-12) and d.g == f.g
@@ -123,7 +123,7 @@ def test_a_measured_preset_is_named_with_its_concentration():
     # nothing like a strongly absorbing, backward-scattering medium is in either table
     far = nearest([0.5, 0.5, 0.5], [0.3, 0.3, 0.3], [-0.5, -0.5, -0.5])
     assert far[0].distance > NEAR
-    assert math.isclose(nearest([0.5], [0.8], [0.3], per_mm=2.0)[0].concentration * 2,
+    assert math.isclose(nearest([0.5], [0.8], [0.3], unit_mm=2.0)[0].concentration * 2,
                         nearest([0.5], [0.8], [0.3])[0].concentration, rel_tol=1e-12)
 
 

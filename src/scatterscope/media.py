@@ -128,13 +128,14 @@ class Preset:
         """``sigma_s' / (sigma_s' + sigma_a)`` per channel, with ``sigma_s' = sigma_s (1 - g)``: known for every preset."""
         return tuple(s / (s + a) if s + a > 0 else 0.0 for s, a in zip(self.reduced_sigma_s, self.sigma_a))
 
-    def medium(self, channel, concentration=1.0, g=None, per_mm=1.0):
+    def medium(self, channel, concentration=1.0, g=None, unit_mm=1.0):
         """The ``Medium`` of one channel (0, 1, 2 or ``"R"``, ``"G"``, ``"B"``) at ``concentration``.
 
         ``sigma_s`` and ``sigma_a`` scale linearly with the concentration
-        (1 = undiluted); ``per_mm`` converts 1/mm to the unit wanted (the
-        capture's pixel size in mm gives 1/px). ``g`` overrides the
-        published value and is required where none is published.
+        (1 = undiluted). The coefficients are per ``unit_mm`` millimetres:
+        1/mm by default, 1/px with the capture's pixel size in mm. ``g``
+        overrides the published value (``sigma_s`` kept) and is required
+        where only ``sigma_s (1 - g)`` is published (``sigma_s`` follows).
 
         Raises
         ------
@@ -152,14 +153,14 @@ class Preset:
         else:
             g_c = float(g)
             sigma_s = self.reduced_sigma_s[c] / (1.0 - g_c)
-        sigma_t = (sigma_s + self.sigma_a[c]) * concentration * per_mm
+        sigma_t = (sigma_s + self.sigma_a[c]) * concentration * unit_mm
         if sigma_t <= 0:
             raise ValueError(f"{self.name}: channel {CHANNELS[c]} neither scatters nor absorbs")
-        return Medium.from_sigma_s(sigma_t, min(sigma_s * concentration * per_mm, sigma_t), g_c)
+        return Medium.from_sigma_s(sigma_t, min(sigma_s * concentration * unit_mm, sigma_t), g_c)
 
-    def media(self, concentration=1.0, g=None, per_mm=1.0):
+    def media(self, concentration=1.0, g=None, unit_mm=1.0):
         """``medium`` of the three channels, R, G, B."""
-        return tuple(self.medium(c, concentration, g, per_mm) for c in range(3))
+        return tuple(self.medium(c, concentration, g, unit_mm) for c in range(3))
 
 
 def _floats(text):
@@ -241,12 +242,12 @@ def _compare(p, sigma_t, albedo, g, channels):
     return terms, sum(logs) / len(logs)
 
 
-def nearest(sigma_t, albedo, g, *, per_mm=1.0, count=3):
+def nearest(sigma_t, albedo, g, *, unit_mm=1.0, count=3):
     """The ``count`` presets nearest a measured medium, nearest first.
 
     ``sigma_t``, ``albedo`` and ``g`` hold one value per channel: three
     (R, G, B) or one (grey, compared with each preset's G channel);
-    ``sigma_t`` in 1/mm times ``per_mm``. The distance is the RMS of the
+    ``sigma_t`` per ``unit_mm`` millimetres (1/mm by default). The distance is the RMS of the
     differences in albedo and ``g`` per channel and in the log ratios of
     ``sigma_t`` between channels, each over its scale in ``SCALES`` (for a
     preset of reduced scattering only, the reduced albedo
@@ -257,7 +258,7 @@ def nearest(sigma_t, albedo, g, *, per_mm=1.0, count=3):
     if len(sigma_t) not in (1, 3) or not len(sigma_t) == len(albedo) == len(g):
         raise ValueError("nearest: one value per channel, one or three channels")
     channels = (1,) if len(sigma_t) == 1 else (0, 1, 2)
-    sigma_t = [t / per_mm for t in sigma_t]
+    sigma_t = [t / unit_mm for t in sigma_t]
     matches = []
     for p in PRESETS.values():
         compared = _compare(p, sigma_t, albedo, g, channels)

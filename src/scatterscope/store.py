@@ -134,14 +134,19 @@ def _toml_value(value):
 
 
 def write_toml(path, mapping):
-    """Write numbers, strings, lists of them and one level of tables as TOML; ``None`` values are left out."""
+    """Write numbers, strings, lists of them and tables (nested: ``[camera.rectify]``) as TOML; ``None`` values are
+    left out."""
     def lines(items):
         return [f"{k} = {_toml_value(v)}" for k, v in items if v is not None and not isinstance(v, dict)]
 
-    text = lines(mapping.items())
-    for name, table in mapping.items():
-        if isinstance(table, dict):
-            text += ["", f"[{name}]"] + lines(table.items())
+    def tables(prefix, items):
+        out = []
+        for name, table in items:
+            if isinstance(table, dict):
+                out += ["", f"[{prefix}{name}]"] + lines(table.items()) + tables(f"{prefix}{name}.", table.items())
+        return out
+
+    text = lines(mapping.items()) + tables("", mapping.items())
     Path(path).write_text("\n".join(text) + "\n", encoding="utf-8")
 
 

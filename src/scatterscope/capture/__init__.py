@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ import numpy as np
 from ..geometry import Geometry, Pattern
 from ..store import write_toml
 from ._base import CaptureError, describe
+from ._corrections import Rectify, linearise
 from ._images import decode, image_format, probe
 from ._toml import FORMAT, read_description
 
@@ -106,6 +108,17 @@ class Capture:
     sweep : tuple of (position_mm, images, full), or None
         A capture swept across a 3-D object: one stripe set per cross-section
         (``docs/capture.md``); ``images`` and ``full`` are then the first set's.
+    dark : tuple of Path, or None
+        Frames of the projector's black and the room's light; their mean is
+        subtracted instead of ``camera_black``.
+    flat : Path or None
+        A white target's frame; every image is divided by it (dark removed, mean 1 per channel).
+    response : "linear", "srgb" or float
+        How the decoded values encode light (a float: a pure gamma).
+    rectify : Rectify or None
+        The homography onto the medium grid, whose shape is then ``shape``.
+    raw_shape : (rows, cols) or None
+        The images' own shape on disk (``shape`` unless rectified).
     """
 
     folder: Path
@@ -125,6 +138,11 @@ class Capture:
     dtype: np.dtype = field(default=np.dtype(np.float32))
     source: str = "patterns"
     sweep: tuple | None = None
+    dark: tuple | None = None
+    flat: Path | None = None
+    response: object = "linear"
+    rectify: Rectify | None = None
+    raw_shape: tuple | None = None
 
     def slices(self):
         """``(position_mm, Capture)`` per cross-section: one, at ``None``, unless swept."""
@@ -167,18 +185,50 @@ class Capture:
         image : ndarray
         saturated : ndarray of bool
         """
-        raw = decode(Path(path), self._key(path))
-        if raw.shape[:2] != self.shape or raw.dtype != self.dtype:
-            raise CaptureError(f"{path}: {self._key(path)}: is {describe(raw.shape, raw.dtype)}, "
-                               f"the first image is {describe(self.shape + (self.channels,), self.dtype)}")
-        if raw.dtype.kind == "f" and not np.all(np.isfinite(raw)):
-            raise CaptureError(f"{path}: {self._key(path)}: holds {np.count_nonzero(~np.isfinite(raw))} NaN or infinite values")
-        raw = raw.reshape(self.shape + (self.channels,))
+        raw = self._decoded(path, self._key(path))
         saturated = raw >= self.saturation if self.saturation is not None else np.zeros(raw.shape, bool)
-        image = raw.astype(np.float32)
-        image -= np.float32(self.camera_black)
+        image = linearise(raw, self.response, self._full_scale)
+        image -= self._black
+        if self.flat is not None:
+            image /= self._flat
+        if self.rectify is not None:
+            image, saturated = self.rectify.resample(image, saturated)
         image[saturated] = np.nan
         return image, saturated
+
+    def _decoded(self, path, key):
+        """The samples of one image file, ``(rows, cols, channels)`` of the images' shape and type, all finite."""
+        raw = decode(Path(path), key)
+        shape = self.raw_shape or self.shape
+        if raw.shape[:2] != shape or raw.dtype != self.dtype:
+            raise CaptureError(f"{path}: {key}: is {describe(raw.shape, raw.dtype)}, "
+                               f"the first image is {describe(shape + (self.channels,), self.dtype)}")
+        if raw.dtype.kind == "f" and not np.all(np.isfinite(raw)):
+            raise CaptureError(f"{path}: {key}: holds {np.count_nonzero(~np.isfinite(raw))} NaN or infinite values")
+        return raw.reshape(shape + (self.channels,))
+
+    @property
+    def _full_scale(self):
+        return 1.0 if self.dtype.kind == "f" else float(np.iinfo(self.dtype).max)
+
+    @cached_property
+    def _black(self):
+        """What a black pixel reads, linearised: the dark frames' mean, or ``camera_black``."""
+        if self.dark is None:
+            return linearise(np.array(self.camera_black), self.response, self._full_scale)
+        total = sum(linearise(self._decoded(p, "camera.dark"), self.response, self._full_scale).astype(np.float64)
+                    for p in self.dark)
+        return (total / len(self.dark)).astype(np.float32)
+
+    @cached_property
+    def _flat(self):
+        """The flat frame, linearised, its black removed, normalised to mean 1 per channel."""
+        flat = linearise(self._decoded(self.flat, "camera.flat"), self.response, self._full_scale) - self._black
+        bad = np.count_nonzero(flat <= 0)
+        if bad:
+            raise CaptureError(f"{self.flat}: camera.flat: {bad} pixels are zero or negative once the black is removed; "
+                               "a flat field divides every image")
+        return (flat / flat.mean(axis=(0, 1))).astype(np.float32)
 
     def frames(self):
         """Yield ``(path, image, saturated)`` for each pattern image, decoding one at a time.
@@ -224,8 +274,12 @@ class Capture:
         """The tables of ``capture.toml`` for this capture: ``write_capture`` writes, ``read_capture`` reads them."""
         start, end = self.geometry.entry
         return {
-            "camera": {"pixel_size_mm": self.pixel_size_mm, "black_level": self.camera_black,
-                       "saturation": self.saturation},
+            "camera": {"pixel_size_mm": self.pixel_size_mm, "black_level": None if self.dark else self.camera_black,
+                       "saturation": self.saturation, "dark": None if self.dark is None else [self._name(p) for p in self.dark],
+                       "flat": None if self.flat is None else self._name(self.flat),
+                       "response": None if self.response == "linear" else self.response,
+                       "rectify": None if self.rectify is None else {"matrix": [list(r) for r in self.rectify.matrix],
+                                                                      "size": list(self.rectify.size)}},
             "medium": {"region": list(self.geometry.region), "height_mm": self.height_mm},
             "light": {"entry": [list(start), list(end)], "direction_deg": self.geometry.direction_deg,
                       "black_level": self.projector_black, "sheet_mm": None if self.sheet_mm is None else list(self.sheet_mm)},

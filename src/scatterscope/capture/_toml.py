@@ -11,11 +11,13 @@ import numpy as np
 from ..geometry import Geometry
 from ..limits import LIMITS
 from ._base import CaptureError
+from ._corrections import RESPONSES, Rectify
+from ._images import probe
 
 FORMAT = "scatterscope-capture/1"
 _KEYS = {
     None: {"format", "camera", "medium", "light", "patterns", "sweep"},
-    "camera": {"pixel_size_mm", "black_level", "saturation"},
+    "camera": {"pixel_size_mm", "black_level", "saturation", "dark", "flat", "response", "rectify"},
     "medium": {"region", "height_mm"},
     "light": {"entry", "direction_deg", "black_level", "sheet_mm"},
     "patterns": {"kind", "width_px", "images", "full"},
@@ -95,6 +97,11 @@ def _check_keys(r, data):
             for key in table:
                 if key not in allowed:
                     r.fail(key if section is None else f"{section}.{key}", "unknown key")
+    rectify = data.get("camera", {}).get("rectify") if isinstance(data.get("camera"), dict) else None
+    if isinstance(rectify, dict):
+        for key in rectify:
+            if key not in ("matrix", "size"):
+                r.fail(f"camera.rectify.{key}", "unknown key")
     if data.get("format") != FORMAT:
         r.fail("format", f"must be {FORMAT!r}, got {data.get('format')!r}")
 
@@ -201,6 +208,58 @@ def _camera(r, camera, dtype):
 
 
 
+def _response(r, camera, dtype):
+    response = camera.get("response", "linear")
+    if isinstance(response, str):
+        if response not in RESPONSES:
+            r.fail("camera.response", f"must be 'linear', 'srgb' or a positive number (a gamma), got {response!r}")
+        if response == "srgb" and dtype != np.uint8:
+            r.fail("camera.response", f"'srgb' is an 8-bit encoding; these images are {dtype.name}")
+        return response
+    if not (_number(response) and response > 0):
+        r.fail("camera.response", f"must be 'linear', 'srgb' or a positive number (a gamma), got {response!r}")
+    return float(response)
+
+
+def _rectify(r, camera):
+    table = camera.get("rectify")
+    if table is None:
+        return None
+    if not isinstance(table, dict):
+        r.fail("camera.rectify", "must be a table")
+    matrix, size = table.get("matrix"), table.get("size")
+    if not (isinstance(matrix, list) and len(matrix) == 3
+            and all(isinstance(row, list) and len(row) == 3 and all(_number(v) for v in row) for row in matrix)):
+        r.fail("camera.rectify.matrix", f"must be a 3 x 3 list of numbers, got {matrix!r}")
+    if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)):
+        r.fail("camera.rectify.size", f"must be two positive integers [width, height], got {size!r}")
+    if size[0] * size[1] > LIMITS["image_pixels"]:
+        r.fail("camera.rectify.size", f"{size[0]} x {size[1]} px is beyond the limit of {LIMITS['image_pixels'] / 1e6:g} megapixels")
+    m = np.array(matrix, float)
+    if abs(np.linalg.det(m)) <= 1e-12 * np.abs(m).max() ** 3:
+        r.fail("camera.rectify.matrix", "is singular: it maps the image onto a line or a point")
+    rectify = Rectify(tuple(map(tuple, matrix)), tuple(size))
+    if not (rectify.depth() > 0).all():
+        r.fail("camera.rectify.matrix", f"maps part of the {size[0]} x {size[1]} grid behind the camera")
+    return rectify
+
+
+def _frames(r, folder, camera, black_given, shape):
+    """``camera.dark`` (a list of frames) and ``camera.flat``, each of the images' shape (checked when it is known)."""
+    dark, flat = camera.get("dark"), r.string(camera, "camera", "flat", required=False)
+    if dark is not None:
+        if black_given:
+            r.fail("camera.dark", "give dark frames or camera.black_level, not both")
+        dark = tuple(r.image_path(folder, n, "camera.dark") for n in _names(r, dark, "camera.dark", 1, "dark frames"))
+    flat = None if flat is None else r.image_path(folder, flat, "camera.flat")
+    for key, path in [("camera.dark", p) for p in dark or ()] + ([("camera.flat", flat)] if flat else []):
+        frame = None if shape is None else probe(path, key)[0]
+        if frame is not None and frame != shape:
+            r.fail(key, f"{path.name} is {frame[1]} x {frame[0]} px with {frame[2]} channels; the images are "
+                        f"{shape[1]} x {shape[0]} with {shape[2]}")
+    return dark, flat
+
+
 def read_description(path, image_format):
     """Check ``capture.toml`` at ``path``; return the keyword arguments of ``Capture``.
 
@@ -228,9 +287,13 @@ def read_description(path, image_format):
         sets = sets[0]
     shape, dtype = image_format(sets, "sweep" if swept else "patterns")
     black, saturation = _camera(r, camera, dtype)
-    geometry = _geometry(r, medium, light, None if shape is None else shape[:2])
+    response, rectify = _response(r, camera, dtype), _rectify(r, camera)
+    dark, flat = _frames(r, folder, camera, "black_level" in camera, shape)
+    grid = rectify.shape if rectify is not None else None if shape is None else shape[:2]
+    geometry = _geometry(r, medium, light, grid)
     images, full = sets[0]
     return dict(folder=folder, geometry=geometry, pixel_size_mm=pixel, camera_black=black, saturation=saturation,
+                dark=dark, flat=flat, response=response, rectify=rectify, raw_shape=None if shape is None else shape[:2],
                 projector_black=projector_black, height_mm=height, sheet_mm=sheet, kind=kind, width_px=width,
                 images=images, full=full, shape=geometry.shape, channels=1 if shape is None else shape[2], dtype=dtype,
                 source="sweep" if swept else "patterns",

@@ -26,6 +26,11 @@ def survey_text(cap, surveys):
         f"beam {geo.beam_width:.4g} px wide over {surveys[0][1].beam_pixels} pixels",
         f"  camera black level {cap.camera_black:g}, saturation {cap.saturation}, projector black level {cap.projector_black:g}",
     ]
+    fixes = ([f"dark frames ({len(cap.dark)})"] if cap.dark else []) + (["flat field"] if cap.flat else []) \
+        + ([f"response {cap.response}"] if cap.response != "linear" else []) \
+        + ([f"rectified from {cap.raw_shape[1]} x {cap.raw_shape[0]} raw px"] if cap.rectify else [])
+    if fixes:
+        lines.append("  camera corrections: " + ", ".join(fixes))
     if cap.height_mm is not None:
         lines.append(f"  medium height {cap.height_mm:g} mm" + (f", light sheet {list(cap.sheet_mm)} mm" if cap.sheet_mm else ""))
     if cap.sweep is not None:

@@ -1,0 +1,164 @@
+"""The camera's corrections of capture-format.md: dark frames, a flat field, the response, and rectification onto
+the medium grid; each against the clean capture it was made from, and each refusal."""
+
+import tomllib
+
+import numpy as np
+import pytest
+import tifffile
+
+from scatterscope.capture import CaptureError, read_capture, write_capture
+from scatterscope.cli import main
+from scatterscope.separate import separate
+from scatterscope.store import write_toml
+
+
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory):
+    """A noise-free float capture of 24 x 18 px (plane model) and its images, black level 0."""
+    folder = tmp_path_factory.mktemp("clean") / "cap"
+    assert main(["simulate", "--sigma-t", "0.5", "--albedo", "0.8", "--g", "0.3", "--size", "24x18", "--no-noise",
+                 "--bits", "32", "--blur", "0", "--out", str(folder)]) == 0
+    cap = read_capture(folder)
+    return cap, {p: tifffile.imread(p) for p in cap.named_images()}
+
+
+def variant(tmp_path, clean, images, camera, extra=None):
+    """``clean``'s capture with other ``images`` (by name) and extra ``[camera]`` keys, and any ``extra`` files."""
+    cap, _ = clean
+    folder = tmp_path / "cap"
+    folder.mkdir(parents=True)
+    for path, image in images.items():
+        tifffile.imwrite(folder / path.name, np.asarray(image, np.float32))
+    for name, image in (extra or {}).items():
+        tifffile.imwrite(folder / name, np.asarray(image, np.float32))
+    description = {"format": "scatterscope-capture/1", **cap.description()}
+    base = {k: v for k, v in description["camera"].items() if k != "black_level" or "dark" not in camera}
+    description["camera"] = {**base, **camera}
+    write_toml(folder / "capture.toml", description)
+    return folder
+
+
+def frames(folder):
+    return np.stack([image for _, image, _ in read_capture(folder).frames()])
+
+
+def test_dark_frames_and_a_flat_field_give_back_the_clean_images(tmp_path, clean):
+    cap, images = clean
+    y, x = np.mgrid[0:18, 0:24]
+    room = 0.02 * (1 + x / 24 + 0.5 * y / 18) * images[cap.images[0]].max()  # room light, uneven
+    vignetting = 1.0 - 0.3 * ((x - 12) ** 2 + (y - 9) ** 2) / 225.0
+    seen = {p: im * vignetting + room for p, im in images.items()}
+    darks = {"dark_00.tiff": room * 0.9, "dark_01.tiff": room * 1.1}  # their mean is the room light
+    flat = 5000.0 * vignetting + room  # a white target, the room light on it too
+    folder = variant(tmp_path, clean, seen, {"dark": list(darks), "flat": "flat.tiff"}, {**darks, "flat.tiff": flat})
+    ratio = frames(folder) / frames(cap.folder)
+    beam = cap.geometry.beam_mask()
+    # divided by the flat normalised to mean 1: the clean images times the vignetting's mean, everywhere
+    np.testing.assert_allclose(ratio[:, beam], vignetting.mean(), rtol=1e-5)
+    kept = read_capture(folder)
+    assert kept.dark == tuple(folder / n for n in darks) and kept.flat == folder / "flat.tiff"
+    with pytest.raises(CaptureError, match="camera.flat: .* zero or negative"):  # a flat darker than the room
+        read_capture(variant(tmp_path / "b", clean, seen, {"dark": list(darks), "flat": "flat.tiff"},
+                             {**darks, "flat.tiff": room * 0.5})).read(cap.images[0])
+
+
+def test_srgb_and_gamma_responses_are_linearised(tmp_path, clean):
+    cap, images = clean
+    top = max(im.max() for im in images.values())
+    light = {p: 0.9 * im / top for p, im in images.items()}  # in [0, 0.9]: nothing at the saturation value
+    srgb = {p: np.rint(255 * np.where(v <= 0.0031308, 12.92 * v, 1.055 * v ** (1 / 2.4) - 0.055)).astype(np.uint8)
+            for p, v in light.items()}
+    gamma = {p: np.rint(65535 * v ** (1 / 2.2)).astype(np.uint16) for p, v in light.items()}
+    for name, encoded, response, step in (("s", srgb, "srgb", 1 / 255), ("g", gamma, 2.2, 1 / 65535)):
+        folder = tmp_path / name
+        folder.mkdir()
+        for path, image in encoded.items():
+            tifffile.imwrite(folder / path.name, image)
+        description = {"format": "scatterscope-capture/1", **cap.description()}
+        description["camera"] = {**description["camera"], "response": response}
+        write_toml(folder / "capture.toml", description)
+        got = frames(folder)[..., 0]
+        want = np.stack([light[p] for p in cap.images])
+        # within half an encoding step, carried through the transfer function's slope (steepest near white)
+        slope = 2.4 if response == "srgb" else 2.2
+        assert np.abs(got - want).max() <= 0.5 * step * slope * 1.01 + 1e-7, name
+        assert read_capture(folder).response == response
+
+
+def test_rectification_puts_each_raw_pixel_where_the_homography_says(tmp_path, clean):
+    cap, images = clean
+    # the camera sees the 24 x 18 grid obliquely: a 40 x 32 raw frame, grid = H (raw)
+    matrix = np.array([[0.55, 0.04, 1.0], [-0.03, 0.6, 0.5], [0.004, 0.002, 1.0]])
+    raw = np.zeros((32, 40), np.float32)
+    raw[20, 25] = 1000.0
+    folder = tmp_path / "oblique"
+    folder.mkdir()
+    for path in images:
+        tifffile.imwrite(folder / path.name, raw)
+    description = {"format": "scatterscope-capture/1", **cap.description()}
+    description["camera"] = {**description["camera"], "rectify": {"matrix": matrix.tolist(), "size": [24, 18]}}
+    write_toml(folder / "capture.toml", description)
+    rect = read_capture(folder)
+    assert rect.shape == (18, 24) and rect.raw_shape == (32, 40)
+    image, _ = rect.read(rect.images[0])
+    assert image.shape == (18, 24, 1)
+    gx, gy, gw = matrix @ [25.5, 20.5, 1.0]  # the raw pixel's centre on the grid
+    peak = np.unravel_index(np.nanargmax(image[..., 0]), image.shape[:2])
+    assert abs(peak[1] + 0.5 - gx / gw) <= 0.5 and abs(peak[0] + 0.5 - gy / gw) <= 0.5
+    # what the raw frame does not see is NaN, never zero
+    corner = np.linalg.inv(matrix) @ [23.5, 17.5, 1.0]
+    seen = 0 <= corner[0] / corner[2] < 40 and 0 <= corner[1] / corner[2] < 32
+    assert seen == np.isfinite(image[17, 23, 0])
+    assert tomllib.loads((folder / "capture.toml").read_text())["camera"]["rectify"]["size"] == [24, 18]
+    out = tmp_path / "again"
+    out.mkdir()
+    write_capture(out, rect, {p: raw for p in rect.named_images()})  # written back as it was read
+    assert read_capture(out).rectify == rect.rectify
+
+
+def test_a_rectified_capture_separates_as_the_straight_one(tmp_path, clean):
+    cap, images = clean
+    # raw frames made from the clean grid at twice its resolution through a known homography
+    from scipy.ndimage import map_coordinates
+
+    matrix = np.array([[0.5, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 1.0]])  # 2 raw px per grid px
+    y, x = np.mgrid[0:36, 0:48] + 0.5
+    points = np.stack([0.5 * y - 0.5, 0.5 * x - 0.5])
+    folder = tmp_path / "twice"
+    folder.mkdir()
+    for path, image in images.items():
+        tifffile.imwrite(folder / path.name, map_coordinates(image, points, order=0, mode="nearest").astype(np.float32))
+    description = {"format": "scatterscope-capture/1", **cap.description()}
+    description["camera"] = {**description["camera"], "rectify": {"matrix": matrix.tolist(), "size": [24, 18]}}
+    write_toml(folder / "capture.toml", description)
+    rect = read_capture(folder)
+    straight = separate((im for _, im, _ in cap.frames()), cap.patterns(), cap.geometry)
+    oblique = separate((im for _, im, _ in rect.frames()), rect.patterns(), rect.geometry)
+    beam = cap.geometry.beam_mask()
+    # nearest-neighbour doubling, then bilinear back at the grid centres: the same values exactly
+    np.testing.assert_allclose(oblique.single[beam], straight.single[beam], rtol=1e-5)
+    np.testing.assert_allclose(oblique.multiple[beam], straight.multiple[beam], rtol=1e-5)
+
+
+@pytest.mark.parametrize("camera, extra, key, message", [
+    ({"dark": ["d.tiff"], "black_level": 0.0}, {"d.tiff": np.zeros((18, 24))}, "camera.dark", "not both"),
+    ({"dark": ["d.tiff"]}, {"d.tiff": np.zeros((10, 24))}, "camera.dark", "the images are 24 x 18"),
+    ({"flat": "f.tiff"}, {"f.tiff": np.ones((18, 20))}, "camera.flat", "the images are 24 x 18"),
+    ({"dark": ["missing.tiff"]}, {}, "camera.dark", "missing image"),
+    ({"response": "log"}, {}, "camera.response", "positive number"),
+    ({"response": -2.2}, {}, "camera.response", "positive number"),
+    ({"response": "srgb"}, {}, "camera.response", "8-bit"),
+    ({"rectify": {"matrix": [[1, 0], [0, 1]], "size": [24, 18]}}, {}, "camera.rectify.matrix", "3 x 3"),
+    ({"rectify": {"matrix": [[1, 2, 0], [2, 4, 0], [0, 0, 1]], "size": [24, 18]}}, {}, "camera.rectify.matrix", "singular"),
+    ({"rectify": {"matrix": [[1, 0, 0], [0, 1, 0], [0.1, 0, 1]], "size": [24, 18]}}, {}, "camera.rectify.matrix", "behind"),
+    ({"rectify": {"matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "size": [24, 0]}}, {}, "camera.rectify.size", "positive"),
+    ({"rectify": {"matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "size": [24, 18], "order": 1}}, {},
+     "camera.rectify.order", "unknown key"),
+])
+def test_corrections_refused_with_the_key(tmp_path, clean, camera, extra, key, message):
+    cap, images = clean
+    folder = variant(tmp_path, clean, images, camera, extra)
+    with pytest.raises(CaptureError) as err:
+        read_capture(folder)
+    assert f"{key}:" in str(err.value) and message in str(err.value) and str(folder) in str(err.value)  # file and key
