@@ -157,7 +157,7 @@ def test_export_refuses_what_it_cannot_write_and_keeps_what_is_not_its_own(tmp_p
     mine.write_text("my scene\n")
     for argv, names in (([str(folder), "--out", str(out)], "--force"),
                         ([str(folder), "--out", str(mine), "--force"], "kept"),
-                        ([str(folder), "--out", str(folder / "m.pbrt")], "inside the analysis folder"),
+                        ([str(folder), "--out", str(folder / "m.pbrt")], "inside the input"),
                         ([str(tmp_path), "--out", str(tmp_path / "n.pbrt")], "result.json")):
         assert main(["export", *argv, "--format", "pbrt-v4"]) == 2
         err = capsys.readouterr().err.strip().splitlines()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import shutil
 import tempfile
 from contextlib import contextmanager
@@ -11,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["MARKER", "OutputError", "OutputExistsError", "check_output", "output_folder", "write_tiff", "write_png",
-           "write_toml", "write_lightfield"]
+__all__ = ["MARKER", "OutputError", "OutputExistsError", "check_output", "output_folder", "check_output_file", "write_file",
+           "write_tiff", "write_png", "write_toml", "toml_text", "write_lightfield"]
 
 
 MARKER = ".scatterscope-output"  # in every folder output_folder makes: what --force may replace
@@ -68,6 +69,47 @@ def check_output(path, *, force=False, inputs=()):
         raise OutputError(f"{path}: --force replaces only a folder scatterscope wrote (it holds {MARKER}); "
                           "this one does not, and is kept")
     return target
+
+
+def check_output_file(path, *, force=False, signature, inputs=()):
+    """Refuse an output file that would harm an input or something scatterscope did not write.
+
+    ``path`` may not lie inside any of ``inputs``; an existing file is
+    replaced only with ``force`` and only when its first 400 characters hold
+    ``signature``, which every file of that kind the tool writes carries.
+
+    Raises
+    ------
+    OutputError
+    """
+    target = _absolute(path)
+    for given in inputs:
+        source = Path(given).resolve()
+        if target.resolve() == source or source in target.resolve().parents:
+            raise OutputError(f"{path}: --out is or lies inside the input {given}; choose a file outside it")
+    if not target.parent.is_dir():
+        raise OutputError(f"{path}: --out's folder {target.parent} does not exist")
+    if target.is_dir():
+        raise OutputError(f"{path}: --out is a folder; give a file name")
+    if target.exists():
+        if not force:
+            raise OutputExistsError(f"{path}: --out exists; use --force to replace it")
+        if target.is_symlink() or signature not in target.read_text(errors="replace")[:400]:
+            raise OutputError(f"{path}: --force replaces only a file scatterscope wrote; this one is kept")
+    return target
+
+
+def write_file(path, data):
+    """``path`` holds ``data`` (text or bytes) or is left as it was: written beside it, then renamed over it."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb" if isinstance(data, bytes) else "w") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def mark(folder, written_by="scatterscope"):
@@ -134,8 +176,13 @@ def _toml_value(value):
 
 
 def write_toml(path, mapping):
-    """Write numbers, strings, lists of them and tables (nested: ``[camera.rectify]``) as TOML; ``None`` values are
-    left out."""
+    """Write ``toml_text(mapping)`` to ``path``."""
+    Path(path).write_text(toml_text(mapping), encoding="utf-8")
+
+
+def toml_text(mapping, comment=()):
+    """Numbers, strings, lists of them and tables (nested: ``[camera.rectify]``) as TOML, ``None`` values left out,
+    after the ``comment`` lines."""
     def lines(items):
         return [f"{k} = {_toml_value(v)}" for k, v in items if v is not None and not isinstance(v, dict)]
 
@@ -146,8 +193,8 @@ def write_toml(path, mapping):
                 out += ["", f"[{prefix}{name}]"] + lines(table.items()) + tables(f"{prefix}{name}.", table.items())
         return out
 
-    text = lines(mapping.items()) + tables("", mapping.items())
-    Path(path).write_text("\n".join(text) + "\n", encoding="utf-8")
+    text = [f"# {line}" for line in comment] + lines(mapping.items()) + tables("", mapping.items())
+    return "\n".join(text).lstrip("\n") + "\n"
 
 
 def write_lightfield(path, bounces, sigma_s, *, unit_scale=1.0, attrs=None):

@@ -26,7 +26,7 @@ from ..report import summary_text
 from ..store import OutputError, check_output, output_folder, write_lightfield, write_png, write_tiff, write_toml
 from ..transport import render_bounces, render_mc
 from ..transport.slab import render_slab
-from . import analysis, batch, dilution, info, lab, media, separation
+from . import analysis, batch, dilution, info, lab, media, rig, separation
 from ._args import UsageError, count, index_arg, medium_args, medium_in_px, size
 
 DEMO_MEDIUM = {"sigma_t": 0.5, "albedo": 0.8, "g": 0.3}
@@ -83,6 +83,7 @@ def _parser():
     batch.add_parsers(sub)
     media.add_parsers(sub)
     dilution.add_parsers(sub)
+    rig.add_parsers(sub)
 
     d = sub.add_parser("demo", help="simulate the built-in milk-like capture, analyse it, and compare with the truth")
     d.add_argument("--out", type=Path, default=Path("demo-out"), help="output folder (default demo-out)")
@@ -213,7 +214,8 @@ def main(argv=None):
             done = {"render": cmd_render, "patterns": cmd_patterns, "info": info.info, "simulate": lab.simulate_capture,
                     "plan": lab.plan_widths, "separate": separation.run_separate, "analyze": analysis.run_analyze,
                     "report": analysis.run_report, "demo": cmd_demo, "batch": batch.run_batch,
-                    "media": media.run_media, "export": media.run_export, "dilution": dilution.run_dilution}[args.command](args)
+                    "media": media.run_media, "export": media.run_export, "dilution": dilution.run_dilution,
+                    "calibrate": rig.run_calibrate}[args.command](args)
     except (UsageError, CaptureError, OutputError, LimitError, BatchError) as exc:
         print(f"scatterscope: error: {exc}", file=sys.stderr)
         return 2

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 from ..export import FORMATS, UNITS, export_text, medium_of
 from ..media import CHANNELS, PRESETS, preset
+from ..store import check_output_file, write_file
 from ._args import UsageError
 
 SIGNATURE = "the medium measured from the capture"  # in every file export writes: what --force may replace
@@ -55,35 +54,11 @@ def run_media(args):
         print(f"  measured diluted, at concentration {p.measured_at:.4g} ({p.measured_at * 23000:.4g} ml in 23 l of water)")
 
 
-def _check_out(out, result, force):
-    if out.resolve() == (result / "result.json").resolve() or result.resolve() in out.resolve().parents:
-        raise UsageError(f"export: {out}: --out lies inside the analysis folder {result}, an input; choose a file outside it")
-    if out.is_dir():
-        raise UsageError(f"export: {out}: --out is a folder; give a file name")
-    if out.exists():
-        if not force:
-            raise UsageError(f"export: {out}: --out exists; use --force to replace it")
-        if SIGNATURE not in out.read_text(errors="replace")[:400]:
-            raise UsageError(f"export: {out}: --force replaces only a file scatterscope export wrote; this one is kept")
-
-
-def _write(out, text):
-    """``out`` holds ``text`` or is untouched: written beside it, then renamed over it."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def run_export(args):
     path = args.result / "result.json"
     if not path.is_file():
         raise UsageError(f"export: {args.result}: no result.json; give the folder `scatterscope analyze --out` wrote")
-    _check_out(args.out, args.result, args.force)
+    check_output_file(args.out, force=args.force, signature=SIGNATURE, inputs=[args.result])
     try:
         record = json.loads(path.read_text())
         medium = medium_of(record, args.unit)
@@ -92,9 +67,7 @@ def run_export(args):
         raise UsageError(f"export: {path}: no key {exc.args[0]!r}; is it a scatterscope result?") from None
     except (ValueError, TypeError) as exc:
         raise UsageError(f"export: {path}: {exc}") from None
-    if not args.out.parent.is_dir():
-        raise UsageError(f"export: {args.out}: its folder {args.out.parent} does not exist")
-    _write(args.out, text)
+    write_file(args.out, text)
     if medium.note:
         print(f"note: {medium.note}")
     print(f"wrote the {args.format} medium (coefficients in 1/mm, scale {medium.scale:g} for a scene in {args.unit}) to {args.out}")

@@ -1,0 +1,115 @@
+"""Rectification from a checkerboard: the homography from raw camera pixels onto the medium grid.
+
+A board of ``cols x rows`` squares of ``square_mm`` lies flat at the light
+sheet's height. OpenCV's ``findChessboardCornersSB`` finds its inner
+corners to sub-pixel accuracy; a least-squares homography takes them to
+their places on a grid of ``pixel_mm`` pixels covering the board's outline
+(origin at its outer corner nearest the raw image's top left), widened by
+``margin_mm`` on every side. Coordinates are continuous on both sides, pixel
+``(x, y)`` covering ``[x, x + 1) x [y, y + 1)`` (OpenCV's corners are shifted
+by half a pixel to it). The result is ``capture.toml``'s ``[camera.rectify]``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Calibration", "CalibrationError", "find_rectification", "MAX_RMS_PX"]
+
+MAX_RMS_PX = 0.5  # RMS, raw px: 3 to 5 times the detector's own error on a clean board; beyond it, lens distortion or a board not flat
+
+
+class CalibrationError(ValueError):
+    """No board of the given size, or one the homography cannot fit; the message says which."""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The homography ``matrix`` (raw px to grid px), the grid ``size`` (width, height), the reprojection error."""
+
+    matrix: np.ndarray
+    size: tuple[int, int]
+    pixel_mm: float
+    corners: np.ndarray  # detected inner corners, raw px, (n, 2)
+    rms_px: float
+    worst_px: float
+
+    def table(self):
+        """``[camera]`` with its pixel size and the ``[camera.rectify]`` table, for ``capture.toml``."""
+        return {"camera": {"pixel_size_mm": self.pixel_mm,
+                           "rectify": {"matrix": self.matrix.tolist(), "size": list(self.size)}}}
+
+
+def _eight_bit(image):
+    """A grey uint8 view of an image for the detector, its range stretched."""
+    grey = np.asarray(image, np.float64)
+    if grey.ndim == 3:
+        grey = grey.mean(axis=2)
+    lo, hi = np.percentile(grey, [0.5, 99.5])
+    return np.clip(np.rint(255 * (grey - lo) / max(hi - lo, 1e-12)), 0, 255).astype(np.uint8)
+
+
+def _detect(grey, board):
+    import cv2
+
+    flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+    found, corners = cv2.findChessboardCornersSB(grey, (board[0] - 1, board[1] - 1), flags=flags)
+    return corners.reshape(board[1] - 1, board[0] - 1, 2) + 0.5 if found else None
+
+
+def _other_board(grey, board):
+    """A board of a size near the given one that the detector does find, or ``None``."""
+    cols, rows = board
+    for c, r in sorted({(c, r) for c in range(max(cols - 2, 3), cols + 3) for r in range(max(rows - 2, 3), rows + 3)}
+                       - {board}, key=lambda cr: abs(cr[0] - cols) + abs(cr[1] - rows)):
+        if _detect(grey, (c, r)) is not None:
+            return c, r
+    return None
+
+
+def find_rectification(image, board, square_mm, pixel_mm, margin_mm=0.0):
+    """The ``Calibration`` of a checkerboard image.
+
+    Parameters
+    ----------
+    image : ndarray
+        The raw camera image of the board, grey or RGB, any sample type.
+    board : (int, int)
+        Squares across and down, as a person counts them (at least 3 x 3).
+    square_mm, pixel_mm, margin_mm : float
+        Side of a square, side of a grid pixel, and the margin around the board, mm.
+
+    Raises
+    ------
+    CalibrationError
+    """
+    grey = _eight_bit(image)
+    corners = _detect(grey, board)
+    if corners is None:
+        other = _other_board(grey, board)
+        if other is not None:
+            raise CalibrationError(f"no {board[0]}x{board[1]} board found, but a {other[0]}x{other[1]} one is: "
+                                   "count the squares again (--board)")
+        raise CalibrationError(f"no {board[0]}x{board[1]} checkerboard found in the image")
+    if corners[0, 0].sum() > corners[-1, -1].sum():  # the detector's order may run from either end: the top left first
+        corners = corners[::-1, ::-1]
+    j, i = np.mgrid[1:board[1], 1:board[0]]
+    grid = np.stack([(i * square_mm + margin_mm) / pixel_mm, (j * square_mm + margin_mm) / pixel_mm], axis=-1).reshape(-1, 2)
+    raw = corners.reshape(-1, 2)
+    import cv2
+
+    matrix, _ = cv2.findHomography(raw, grid, 0)
+    if matrix is None:
+        raise CalibrationError("the detected corners admit no homography (degenerate board)")
+    matrix = matrix / matrix[2, 2]
+    back = np.linalg.inv(matrix) @ np.vstack([grid.T, np.ones(len(grid))])
+    error = np.hypot(*(back[:2] / back[2] - raw.T))
+    rms, worst = float(np.sqrt(np.mean(error ** 2))), float(error.max())
+    if rms > MAX_RMS_PX:
+        raise CalibrationError(f"reprojection error {rms:.2f} px RMS (worst {worst:.2f} px) is beyond {MAX_RMS_PX:g} px: "
+                               "the lens distorts or the board is not flat; a homography cannot rectify it")
+    size = (math.ceil((board[0] * square_mm + 2 * margin_mm) / pixel_mm), math.ceil((board[1] * square_mm + 2 * margin_mm) / pixel_mm))
+    return Calibration(matrix, size, float(pixel_mm), raw, rms, worst)
