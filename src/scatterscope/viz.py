@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["preview", "plot_width_study", "plot_separation", "plot_attenuation", "plot_bounce_profiles",
-           "plot_lightfields", "plot_landscape", "bounce_profiles", "plot_dilution"]
+           "plot_lightfields", "plot_landscape", "bounce_profiles", "plot_dilution", "plot_init"]
 
 
 def preview(image, percentile=99.5, gamma=2.2, min_side=240):
@@ -229,3 +229,26 @@ def plot_dilution(series, names, stem):
     fig.tight_layout()
     _save(fig, stem)
     return drawn
+
+
+def plot_init(full, lit, region, entry, direction_deg, stem):
+    """``init``'s preview: the full image with the region, the entry segment, the beam's direction and the first
+    pattern image's lit stripes (``lit``, a mask); writes ``stem.png``."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.0, 5.0), dpi=110)
+    ax.imshow(np.nan_to_num(full) ** 0.5, cmap="gray", origin="upper", extent=(0, full.shape[1], full.shape[0], 0))
+    ax.contour(np.arange(full.shape[1]) + 0.5, np.arange(full.shape[0]) + 0.5, lit.astype(float), levels=[0.5],
+               colors=LINES[4], linewidths=0.8)
+    x0, y0, x1, y1 = region
+    ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], "--", color=LINES[2], lw=1.2, label="medium.region")
+    (ax_, ay), (bx, by) = entry
+    ax.plot([ax_, bx], [ay, by], "-", color=LINES[1], lw=2.5, label="light.entry")
+    mx, my, length = (ax_ + bx) / 2, (ay + by) / 2, 0.25 * max(full.shape)
+    d = np.radians(direction_deg)
+    ax.annotate("", (mx + length * np.cos(d), my + length * np.sin(d)), (mx, my),
+                arrowprops={"arrowstyle": "->", "color": LINES[0], "lw": 2})
+    ax.set_title(f"init: direction {direction_deg:.2f} deg; the first image's lit stripes outlined", fontsize=10)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(f"{stem}.png")
+    plt.close(fig)

@@ -84,6 +84,7 @@ def _parser():
     media.add_parsers(sub)
     dilution.add_parsers(sub)
     rig.add_parsers(sub)
+    rig.add_init_parser(sub)
 
     d = sub.add_parser("demo", help="simulate the built-in milk-like capture, analyse it, and compare with the truth")
     d.add_argument("--out", type=Path, default=Path("demo-out"), help="output folder (default demo-out)")
@@ -215,7 +216,7 @@ def main(argv=None):
                     "plan": lab.plan_widths, "separate": separation.run_separate, "analyze": analysis.run_analyze,
                     "report": analysis.run_report, "demo": cmd_demo, "batch": batch.run_batch,
                     "media": media.run_media, "export": media.run_export, "dilution": dilution.run_dilution,
-                    "calibrate": rig.run_calibrate}[args.command](args)
+                    "calibrate": rig.run_calibrate, "init": rig.run_init}[args.command](args)
     except (UsageError, CaptureError, OutputError, LimitError, BatchError) as exc:
         print(f"scatterscope: error: {exc}", file=sys.stderr)
         return 2

@@ -12,7 +12,7 @@ from ..capture._corrections import Rectify
 from ..capture._images import decode
 from ..store import check_output_file, toml_text, write_file, write_png
 from ..viz import preview
-from ._args import UsageError, number
+from ._args import UsageError, number, pair
 
 SIGNATURE = "scatterscope calibrate"  # the first line of every file calibrate writes: what --force may replace
 
@@ -77,3 +77,135 @@ def run_calibrate(args):
     write_png(figure, _preview(image, cal))
     print(f"found {len(cal.corners)} inner corners; reprojection error {cal.rms_px:.3f} px RMS, worst {cal.worst_px:.3f} px")
     print(f"grid {cal.size[0]} x {cal.size[1]} px of {cal.pixel_mm:g} mm; wrote {args.out} and the preview {figure}")
+
+
+INIT_SIGNATURE = "scatterscope init"  # the first line of every capture.toml init writes: what --force may replace
+
+
+def add_init_parser(sub):
+    i = sub.add_parser("init", help="write capture.toml from a folder of images: the beam, its entry and the stripes found")
+    i.add_argument("folder", type=Path, help="the capture folder, holding the images")
+    i.add_argument("--images", required=True, metavar="GLOB", help='the pattern images, relative to FOLDER (quote it: "cam_*.png")')
+    i.add_argument("--full", help="the all-lit image, relative to FOLDER")
+    i.add_argument("--dark", nargs="+", help="dark frames (projector black, the room as during the capture)")
+    i.add_argument("--black-level", type=number, help="raw value of a black pixel, if no --dark (camera.black_level)")
+    i.add_argument("--projector-black", type=number, help="light in the black stripes, a fraction of white (light.black_level)")
+    i.add_argument("--flat", help="a flat frame of a white target at the sheet's height")
+    i.add_argument("--response", help='"linear" (default), "srgb" (8-bit) or a gamma')
+    where = i.add_mutually_exclusive_group()
+    where.add_argument("--rectify", type=Path, help="the TOML file scatterscope calibrate wrote")
+    where.add_argument("--pixel-size", type=number, help="mm per pixel of images already on the medium grid")
+    i.add_argument("--height", type=number, help="depth of the liquid, mm (medium.height_mm)")
+    i.add_argument("--sheet", type=pair, metavar="Z0,Z1", help="heights between which the light enters, mm (light.sheet_mm)")
+    i.add_argument("--kind", choices=("stripes", "sine"), help="the patterns' kind (default: patterns.toml's, else found)")
+    i.add_argument("--force", action="store_true", help="replace a capture.toml that init wrote")
+
+
+def _camera_table(args):
+    camera = {}
+    if args.rectify is not None:
+        import tomllib
+
+        try:
+            camera = tomllib.loads(args.rectify.read_text())["camera"]
+        except (OSError, ValueError, KeyError) as exc:
+            raise UsageError(f"init: {args.rectify}: --rectify: not a file scatterscope calibrate wrote ({exc})") from None
+    elif args.pixel_size is not None:
+        camera["pixel_size_mm"] = args.pixel_size
+    response = args.response
+    if response is not None and response not in ("linear", "srgb"):
+        try:
+            response = float(response)
+        except ValueError:
+            raise UsageError(f"init: --response must be linear, srgb or a gamma, got {args.response!r}") from None
+    if args.dark and args.black_level is not None:
+        raise UsageError("init: give --dark frames or --black-level, not both")
+    return {**camera, "black_level": args.black_level, "dark": args.dark, "flat": args.flat, "response": response}
+
+
+def _names(args):
+    import glob
+
+    names = sorted(Path(p).relative_to(args.folder).as_posix() for p in glob.glob(str(args.folder / args.images)))
+    names = [n for n in names if n != args.full and n not in (args.dark or []) and n != args.flat]
+    if len(names) < 2:
+        raise UsageError(f"init: --images {args.images!r} matches {len(names)} image(s) in {args.folder}; at least 2 are needed")
+    made = args.folder / "patterns.toml"  # scatterscope patterns' record: its kind, and its order of the images
+    kind, order = args.kind, names
+    if made.is_file():
+        import tomllib
+
+        record = tomllib.loads(made.read_text())
+        kind = kind or record.get("kind")
+        stems = [Path(n).stem for n in record.get("images", [])]
+        if sorted(Path(n).stem for n in names) == sorted(stems):
+            order = sorted(names, key=lambda n: stems.index(Path(n).stem))
+    return order, kind
+
+
+def _description(args, names, kind, camera, located, grid):
+    """``capture.toml``'s tables from what ``locate`` found on the ``(rows, cols)`` grid."""
+    return {"format": "scatterscope-capture/1", "camera": camera,
+            "medium": {"region": [0, 0, grid[1], grid[0]], "height_mm": args.height},
+            "light": {"entry": [list(p) for p in located.entry], "direction_deg": round(located.direction_deg, 4),
+                      "black_level": args.projector_black, "sheet_mm": None if args.sheet is None else list(args.sheet)},
+            "patterns": {"kind": located.kind, "width_px": round(located.width_px, 4),
+                         "images": [names[i] for i in located.order], "full": args.full}}
+
+
+def _read_through(folder, description):
+    """``read_capture`` of ``description``, written beside the images under a temporary name and removed after."""
+    import tempfile
+
+    from ..capture import read_capture
+
+    fd, tmp = tempfile.mkstemp(prefix=".init-", suffix=".toml", dir=folder)
+    try:
+        with open(fd, "w") as f:
+            f.write(toml_text(description))
+        return read_capture(Path(tmp))
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def _grey(image):
+    return np.nansum(image, axis=2)
+
+
+def run_init(args):
+    from ..locate import LocateError, locate
+    from ..viz import plot_init
+
+    if not args.folder.is_dir():
+        raise UsageError(f"init: {args.folder}: no such folder")
+    out = args.folder / "capture.toml"
+    check_output_file(out, force=args.force, signature=INIT_SIGNATURE)
+    names, kind = _names(args)
+    camera = _camera_table(args)
+    # the images through the camera's corrections, the geometry a stand-in until it is found
+    draft = _read_through(args.folder, {"format": "scatterscope-capture/1", "camera": camera,
+                                        "medium": {"region": [0, 0, 1, 1]},
+                                        "light": {"entry": [[0.0, 0.0], [0.0, 1.0]], "direction_deg": 0.0},
+                                        "patterns": {"width_px": 1.0, "images": names, "full": args.full}})
+    stack = np.stack([_grey(image) for _, image, _ in draft.frames()])
+    full = None if draft.full is None else _grey(draft.read(draft.full)[0])
+    try:
+        found = locate(stack, full, kind)
+    except LocateError as exc:
+        raise UsageError(f"init: {args.folder}: {exc}") from None
+    description = _description(args, names, kind, camera, found, draft.shape)
+    _read_through(args.folder, description)  # every check of the reader, before capture.toml is written
+    comment = [f"{INIT_SIGNATURE}: the geometry found in {len(names)} {found.kind} images "
+               f"(entry +- {found.entry_sd:.2f} px, direction +- {found.direction_sd:.2f} deg, width +- {found.width_sd:.3f} px)"]
+    write_file(out, toml_text(description, comment))
+    mean = stack.mean(axis=0)
+    plot_init(full if full is not None else 2 * mean, (stack[found.order[0]] > mean) & (stack.max(axis=0) > 0.05 * stack.max()),
+              description["medium"]["region"], found.entry, found.direction_deg, args.folder / "init_preview")
+    (a, b) = found.entry
+    print(f"{len(names)} {found.kind} images on a {draft.shape[1]} x {draft.shape[0]} px grid"
+          + (f", shift order {[names[i] for i in found.order]}" if list(found.order) != sorted(found.order) else ""))
+    print(f"  light.entry [[{a[0]:.2f}, {a[1]:.2f}], [{b[0]:.2f}, {b[1]:.2f}]] px (+- {found.entry_sd:.2f} px)")
+    print(f"  light.direction_deg {found.direction_deg:.2f} (+- {found.direction_sd:.2f} deg)")
+    print(f"  patterns.width_px {found.width_px:.3f} (+- {found.width_sd:.3f} px), stripe contrast at the entry {found.contrast:.2f}")
+    print(f"  medium.region: the whole grid {description['medium']['region']} (the tank's outline is not looked for)")
+    print(f"wrote {out} and {args.folder / 'init_preview.png'}")

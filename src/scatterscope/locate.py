@@ -1,0 +1,241 @@
+"""Where the light is in a capture's images: the beam's direction, its entry through the tank wall, and the stripes.
+
+For ``scatterscope init``, from the pattern images on the medium grid (one
+channel, black removed; ``(N, rows, cols)``) and the full image (or their
+sum):
+
+- **direction**: the stripes of each ray run along the beam, so the
+  dominant orientation of the pattern images' deviations from their mean
+  (the structure tensor, summed over the lit pixels) is across the beam; of
+  the two senses along it, the one in which the full image decays;
+- **entry**: the wall the light comes through is the grid's side facing
+  against the direction (as ``simulate`` lays it out); along each row of
+  pixels across the beam the light starts where the full image rises from
+  the background to the beam (sub-pixel from the partly lit pixel), and the
+  lit span along the wall is where it does;
+- **stripes**: each pixel near the entry traced back along the beam to the
+  point ``u`` where its ray entered; every image's values against ``u`` are
+  fitted with one period ``2 w`` and a phase per image (least squares,
+  period searched); the phases give the shift order, image 0's the origin
+  of ``u`` (the format: image 0 lights ``u mod 2w < w``); ``kind`` from how
+  large the third harmonic is (a square wave's is a third of its first;
+  a sinusoid has none).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Located", "LocateError", "locate", "MIN_CONTRAST"]
+
+MIN_CONTRAST = 0.1  # stripes with less contrast at the entry are not resolved
+LENGTH = 30  # px of the beam from the wall over which the rays' slope is fitted
+THIRD = 0.07  # third over first harmonic above which the patterns are stripes (0.15 for 4-px stripes blurred 0.5 px)
+
+
+class LocateError(ValueError):
+    """No beam, or stripes too washed out to measure; the message says which, with the number."""
+
+
+@dataclass(frozen=True)
+class Located:
+    """What ``locate`` found, each with its standard uncertainty; coordinates in grid px, pixel (x, y) covering
+    ``[x, x+1) x [y, y+1)``."""
+
+    entry: tuple
+    entry_sd: float
+    direction_deg: float
+    direction_sd: float
+    width_px: float
+    width_sd: float
+    order: tuple
+    kind: str
+    contrast: float
+
+
+def _back(k, shape):
+    """Continuous points of the frame ``np.rot90(a, k)`` (``shape`` its own) back in the frame of ``a``."""
+    def point(x, y):
+        rows, cols = shape
+        for _ in range(k % 4):  # one quarter turn back: (x', y') -> (cols' - y', x'), the turned frame's width cols'
+            x, y, rows, cols = rows - y, x, cols, rows
+        return x, y
+    return point
+
+
+def _direction(stack, lit):
+    """The beam's axis (deg, one of its two senses) from the structure tensor of the stripes, and its sd from four
+    blocks of the lit pixels."""
+    from scipy.ndimage import binary_erosion
+
+    mean = stack.mean(axis=0)
+    dev = (stack - mean) / np.maximum(mean, 1e-12 * mean.max())  # the stripes' modulation: no decay along the rays
+    gy, gx = (g.reshape(len(stack), -1) for g in np.gradient(dev, axis=(1, 2)))
+    inner = binary_erosion(lit, iterations=2)  # off the wall and the beam's sides, whose edges run across it
+    lit = inner if inner.sum() >= 12 else lit
+    blocks = [m for m in np.array_split(np.flatnonzero(lit.ravel()), 4) if len(m)]
+
+    def axis(m):
+        a, b, c = np.sum(gx[:, m] ** 2), np.sum(gx[:, m] * gy[:, m]), np.sum(gy[:, m] ** 2)
+        across = np.linalg.eigh(np.array([[a, b], [b, c]]))[1][:, 1]
+        return math.degrees(math.atan2(across[0], -across[1]))  # the beam runs perpendicular to the stripes' gradient
+
+    whole = axis(np.flatnonzero(lit.ravel()))
+    spread = [((axis(m) - whole + 90.0) % 180.0) - 90.0 for m in blocks]
+    return whole, float(np.std(spread, ddof=1) / math.sqrt(len(spread))) if len(spread) > 1 else 0.0
+
+
+def _rise(profile, first):
+    """Where ``profile`` (dark before index ``first``, lit from it) crosses half of the lit level just inside it:
+    the edge of a sharp step through a partly lit pixel, and of a blurred one alike; continuous coordinate."""
+    inside = profile[first + 1:first + 3]
+    level = inside[0] ** 2 / inside[1] if len(inside) == 2 and inside.min() > 0 else profile[first]  # carried back one px
+    half = 0.5 * level
+    before = profile[first - 1] if first >= 1 else 0.0  # beyond the frame is dark
+    if profile[first] >= half:
+        return first - 0.5 + (half - before) / max(profile[first] - before, 1e-300)
+    return first + 0.5 + (half - profile[first]) / max(profile[first + 1] - profile[first], 1e-300)
+
+
+def _wall(full, lit, slope):
+    """Where the light crosses the wall, in the frame where it travels roughly +x: the wall's x, its sd, and the
+    lit span's ends along the wall (measured a pixel inside, carried back along the rays)."""
+    edges = []
+    for r in np.flatnonzero(lit.any(axis=1)):
+        c = int(np.flatnonzero(lit[r])[0])
+        if c + 3 < full.shape[1]:
+            edges.append(_rise(full[r], c))
+    if len(edges) < 3:
+        raise LocateError("no beam found: the lit pixels reach no wall")
+    edges = np.array(edges)
+    x0 = max(float(np.median(edges)), 0.0)
+    c = min(int(x0) + 1, full.shape[1] - 1)  # the first column wholly inside
+    rows = np.flatnonzero(lit[:, c])
+    if len(rows) < 4:
+        raise LocateError("no beam found: fewer than 4 lit pixels along the wall")
+    column = full[:, c]
+    lo = _rise(column, int(rows[0]))
+    hi = len(column) - _rise(column[::-1], len(column) - 1 - int(rows[-1]))
+    back = slope * (c + 0.5 - x0)  # from the column's centre back along the rays to the wall
+    sd = float(1.2533 * np.std(edges) / math.sqrt(len(edges)))  # of a median
+    return x0, sd, lo - back, hi - back
+
+
+def _fit_period(u, values, longest):
+    """One period and a phase per image fitted to ``values`` ``(N, n)`` against ``u``: (period, its sd, the phases,
+    the median third harmonic over the first: about a third of it for stripes, none for sinusoids)."""
+    def solve(period):
+        basis = np.stack([np.cos(2 * np.pi * u / period), np.sin(2 * np.pi * u / period), np.ones_like(u)], axis=1)
+        coef = np.linalg.lstsq(basis, values.T, rcond=None)[0]
+        return float(np.sum((values.T - basis @ coef) ** 2)), coef
+
+    coarse = np.linspace(2.0, max(longest, 2.5), 400)
+    best = coarse[int(np.argmin([solve(p)[0] for p in coarse]))]
+    fine = np.linspace(best * 0.97, best * 1.03, 301)
+    cost = np.array([solve(p)[0] for p in fine])
+    i = int(np.clip(np.argmin(cost), 1, len(fine) - 2))
+    curvature = (cost[i + 1] - 2 * cost[i] + cost[i - 1]) / (fine[1] - fine[0]) ** 2
+    variance = cost[i] / max(values.size - 3 * len(values) - 1, 1)
+    sd = math.sqrt(2 * variance / curvature) if curvature > 0 else float("inf")
+    period = float(fine[i])
+    coef = solve(period)[1]
+    third = np.stack([np.cos(6 * np.pi * u / period), np.sin(6 * np.pi * u / period)], axis=1)
+    c3 = np.linalg.lstsq(third, (values.T - np.stack([np.cos(2 * np.pi * u / period), np.sin(2 * np.pi * u / period),
+                                                      np.ones_like(u)], axis=1) @ coef), rcond=None)[0]
+    harmonic = float(np.median(np.hypot(*c3) / np.maximum(np.hypot(coef[0], coef[1]), 1e-300)))
+    return period, sd, np.arctan2(coef[1], coef[0]), harmonic
+
+
+def _cost(u, values, period):
+    """Squared residual of the images' modulation against one sinusoid of ``u`` with ``period``."""
+    basis = np.stack([np.cos(2 * np.pi * u / period), np.sin(2 * np.pi * u / period), np.ones_like(u)], axis=1)
+    coef = np.linalg.lstsq(basis, values.T, rcond=None)[0]
+    return float(np.sum((values.T - basis @ coef) ** 2))
+
+
+def _slope(images, lit, x0, slope, period):
+    """The rays' slope that makes every pixel of the beam's first ``LENGTH`` px, traced back along it, agree with one
+    sinusoid per image (a wrong slope smears the stripes with the distance), and its sd (deg)."""
+    yy, xx = np.mgrid[0:lit.shape[0], 0:lit.shape[1]] + 0.5
+    band = lit & (xx > x0) & (xx < x0 + LENGTH)
+    mean = images[:, band].mean(axis=0)
+    values = images[:, band] / np.maximum(mean, 1e-12 * mean.max()) - 1.0  # the modulation, which hardly decays
+    y, x = yy[band], xx[band] - x0
+    centre = math.degrees(math.atan(slope))
+    angles = centre + np.linspace(-5.0, 5.0, 201)
+    cost = np.array([_cost(y - math.tan(math.radians(a)) * x, values, period) for a in angles])
+    i = int(np.clip(np.argmin(cost), 1, len(angles) - 2))
+    fine = angles[i] + np.linspace(-0.1, 0.1, 41)
+    cost = np.array([_cost(y - math.tan(math.radians(a)) * x, values, period) for a in fine])
+    j = int(np.clip(np.argmin(cost), 1, len(fine) - 2))
+    curvature = (cost[j + 1] - 2 * cost[j] + cost[j - 1]) / (fine[1] - fine[0]) ** 2
+    variance = cost[j] / max(values.size - 3 * len(values) - 1, 1)
+    return math.tan(math.radians(fine[j])), (math.sqrt(2 * variance / curvature) if curvature > 0 else float("inf"))
+
+
+def locate(stack, full=None, kind=None):
+    """The ``Located`` beam and stripes of the pattern images ``stack`` ``(N, rows, cols)`` (and ``full``);
+    ``kind`` ("stripes" or "sine") when known, else found.
+
+    Raises
+    ------
+    LocateError
+    """
+    stack = np.nan_to_num(np.asarray(stack, np.float64))
+    full = stack.mean(axis=0) * 2.0 if full is None else np.nan_to_num(np.asarray(full, np.float64))
+    swing = stack.max(axis=0) - stack.min(axis=0)
+    top = np.percentile(swing, 99.5)
+    lit = swing > 0.2 * top if top > 0 else np.zeros(swing.shape, bool)
+    if lit.sum() < 12:
+        raise LocateError(f"no beam found: {int(lit.sum())} pixels change between the pattern images by a fifth of the "
+                          "largest change; is the projector on and the beam in the frame?")
+    axis_deg = _direction(stack, lit)[0]
+    t = np.array([math.cos(math.radians(axis_deg)), math.sin(math.radians(axis_deg))])
+    ys, xs = np.nonzero(lit)
+    decay = np.polyfit((xs + 0.5) * t[0] + (ys + 0.5) * t[1], np.log(np.maximum(full[ys, xs], 1e-12)), 1)[0]
+    direction = ((axis_deg if decay < 0 else axis_deg + 180.0) + 180.0) % 360.0 - 180.0
+    k = int(round(direction / 90.0)) % 4  # quarter turns after which the light travels roughly +x
+    full_k, lit_k, images = np.rot90(full, k), np.rot90(lit, k), np.rot90(stack, k, axes=(1, 2))
+    slope = math.tan(math.radians(direction - 90.0 * k))  # px the rays move down per px along x
+    x0 = _wall(full_k, lit_k, slope)[0]
+    span = np.flatnonzero(lit_k[:, min(max(int(x0), 0), lit_k.shape[1] - 1)])
+    rough = _fit_period(np.nonzero(lit_k)[0] + 0.5 - slope * (np.nonzero(lit_k)[1] + 0.5 - x0),
+                        images[:, lit_k] / np.maximum(images[:, lit_k].mean(axis=0), 1e-300) - 1.0,
+                        max(float(np.ptp(span)) / 2, 2.5))[0] if len(span) > 2 else 8.0
+    slope, direction_sd = _slope(images, lit_k, x0, slope, rough)
+    direction = 90.0 * k + math.degrees(math.atan(slope))
+    direction = (direction + 180.0) % 360.0 - 180.0
+    x0, entry_sd, y_lo, y_hi = _wall(full_k, lit_k, slope)
+    yy, xx = np.mgrid[0:full_k.shape[0], 0:full_k.shape[1]] + 0.5
+    near = lit_k & (xx > x0) & (xx < x0 + 6)  # the first pixels, traced back along their rays to the wall
+    y_wall = (yy - slope * (xx - x0))[near]
+    values = images[:, near]
+    low, high = values.min(axis=0), values.max(axis=0)
+    contrast = float(np.median((high - low) / np.maximum(high + low, 1e-12)))
+    if contrast < MIN_CONTRAST:
+        raise LocateError(f"the stripes are not resolved at the entry: contrast {contrast:.3f} ((max - min) / (max + min)), "
+                          f"below {MIN_CONTRAST:g}; focus the projector or widen the stripes")
+    values = values - values.mean(axis=0)
+    period, period_sd, phases, harmonic = _fit_period(y_wall - y_lo, values, (y_hi - y_lo) / 2)
+    sense = 1.0
+    if len(stack) > 2 and np.mod(phases[1] - phases[0], 2 * np.pi) > np.pi:  # the names' order runs against +y
+        sense = -1.0
+        period, period_sd, phases, harmonic = _fit_period(y_hi - y_wall, values, (y_hi - y_lo) / 2)
+    width = period / 2.0
+    # a square wave's third harmonic is a third of its first, less the pixel's footprint and the blur; below 3.5 px
+    # stripes the footprint and a little blur leave too little of it to tell, and they are taken as stripes
+    kind = kind or ("stripes" if width < 3.5 or harmonic > THIRD else "sine")
+    # image k's fundamental peaks at u = k s + w / 2 (stripes: (u - k s) mod 2w < w) or u = k s (sinusoids); image 0
+    # is the one whose pattern starts nearest the lit span's start, which is the origin of u
+    peak = width / 2.0 if kind == "stripes" else 0.0
+    offsets = (phases / (2 * np.pi) * period - peak + period / 2.0) % period - period / 2.0
+    first = int(np.argmin(np.abs(offsets)))
+    offset = offsets[first]
+    order = tuple(int(i) for i in np.argsort(np.mod(phases - phases[first], 2 * np.pi)))
+    ends = (y_lo + offset, y_hi) if sense > 0 else (y_hi - offset, y_lo)
+    back = _back(k, full_k.shape)
+    entry = tuple(tuple(float(v) for v in back(x0, y)) for y in ends)
+    return Located(entry, entry_sd, float(direction), direction_sd, float(width), period_sd / 2.0, order, kind, contrast)
