@@ -66,26 +66,19 @@ def _back(k, shape):
     return point
 
 
-def _direction(stack, lit):
-    """The beam's axis (deg, one of its two senses) from the structure tensor of the stripes, and its sd from four
-    blocks of the lit pixels."""
+def _axis(stack, lit):
+    """The beam's axis (deg, one of its two senses), roughly: across the dominant orientation of the stripes'
+    gradients (the structure tensor), off the wall and the beam's sides, whose edges run across it."""
     from scipy.ndimage import binary_erosion
 
     mean = stack.mean(axis=0)
     dev = (stack - mean) / np.maximum(mean, 1e-12 * mean.max())  # the stripes' modulation: no decay along the rays
-    gy, gx = (g.reshape(len(stack), -1) for g in np.gradient(dev, axis=(1, 2)))
-    inner = binary_erosion(lit, iterations=2)  # off the wall and the beam's sides, whose edges run across it
-    lit = inner if inner.sum() >= 12 else lit
-    blocks = [m for m in np.array_split(np.flatnonzero(lit.ravel()), 4) if len(m)]
-
-    def axis(m):
-        a, b, c = np.sum(gx[:, m] ** 2), np.sum(gx[:, m] * gy[:, m]), np.sum(gy[:, m] ** 2)
-        across = np.linalg.eigh(np.array([[a, b], [b, c]]))[1][:, 1]
-        return math.degrees(math.atan2(across[0], -across[1]))  # the beam runs perpendicular to the stripes' gradient
-
-    whole = axis(np.flatnonzero(lit.ravel()))
-    spread = [((axis(m) - whole + 90.0) % 180.0) - 90.0 for m in blocks]
-    return whole, float(np.std(spread, ddof=1) / math.sqrt(len(spread))) if len(spread) > 1 else 0.0
+    gy, gx = np.gradient(dev, axis=(1, 2))
+    inner = binary_erosion(lit, iterations=2)
+    m = inner if inner.sum() >= 12 else lit
+    a, b, c = np.sum(gx[:, m] ** 2), np.sum(gx[:, m] * gy[:, m]), np.sum(gy[:, m] ** 2)
+    across = np.linalg.eigh(np.array([[a, b], [b, c]]))[1][:, 1]
+    return math.degrees(math.atan2(across[0], -across[1]))
 
 
 def _rise(profile, first):
@@ -176,6 +169,39 @@ def _slope(images, lit, x0, slope, period):
     return math.tan(math.radians(fine[j])), (math.sqrt(2 * variance / curvature) if curvature > 0 else float("inf"))
 
 
+def _stripes(images, lit, x0, slope, span, kind):
+    """Width, its sd, the shift order, the entry's ends along the wall, the kind and the contrast, from the first
+    6 px of the beam traced back along the rays (the frame where the light travels roughly +x)."""
+    y_lo, y_hi = span
+    yy, xx = np.mgrid[0:lit.shape[0], 0:lit.shape[1]] + 0.5
+    near = lit & (xx > x0) & (xx < x0 + 6)
+    y_wall = (yy - slope * (xx - x0))[near]
+    values = images[:, near]
+    low, high = values.min(axis=0), values.max(axis=0)
+    contrast = float(np.median((high - low) / np.maximum(high + low, 1e-12)))
+    if contrast < MIN_CONTRAST:
+        raise LocateError(f"the stripes are not resolved at the entry: contrast {contrast:.3f} ((max - min) / (max + min)), "
+                          f"below {MIN_CONTRAST:g}; focus the projector or widen the stripes")
+    values = values - values.mean(axis=0)
+    period, period_sd, phases, harmonic = _fit_period(y_wall - y_lo, values, (y_hi - y_lo) / 2)
+    sense = 1.0
+    if len(images) > 2 and np.mod(phases[1] - phases[0], 2 * np.pi) > np.pi:  # the names' order runs against +y
+        sense = -1.0
+        period, period_sd, phases, harmonic = _fit_period(y_hi - y_wall, values, (y_hi - y_lo) / 2)
+    width = period / 2.0
+    # a square wave's third harmonic is a third of its first, less the pixel's footprint and the blur; below 3.5 px
+    # stripes the footprint and a little blur leave too little of it to tell, and they are taken as stripes
+    kind = kind or ("stripes" if width < 3.5 or harmonic > THIRD else "sine")
+    # image k's fundamental peaks at u = k s + w / 2 (stripes: (u - k s) mod 2w < w) or u = k s (sinusoids); image 0
+    # is the one whose pattern starts nearest the lit span's start, which is the origin of u
+    peak = width / 2.0 if kind == "stripes" else 0.0
+    offsets = (phases / (2 * np.pi) * period - peak + period / 2.0) % period - period / 2.0
+    first = int(np.argmin(np.abs(offsets)))
+    order = tuple(int(i) for i in np.argsort(np.mod(phases - phases[first], 2 * np.pi)))
+    ends = (y_lo + offsets[first], y_hi) if sense > 0 else (y_hi - offsets[first], y_lo)
+    return float(width), period_sd / 2.0, order, ends, kind, contrast
+
+
 def locate(stack, full=None, kind=None):
     """The ``Located`` beam and stripes of the pattern images ``stack`` ``(N, rows, cols)`` (and ``full``);
     ``kind`` ("stripes" or "sine") when known, else found.
@@ -192,50 +218,22 @@ def locate(stack, full=None, kind=None):
     if lit.sum() < 12:
         raise LocateError(f"no beam found: {int(lit.sum())} pixels change between the pattern images by a fifth of the "
                           "largest change; is the projector on and the beam in the frame?")
-    axis_deg = _direction(stack, lit)[0]
+    axis_deg = _axis(stack, lit)
     t = np.array([math.cos(math.radians(axis_deg)), math.sin(math.radians(axis_deg))])
     ys, xs = np.nonzero(lit)
     decay = np.polyfit((xs + 0.5) * t[0] + (ys + 0.5) * t[1], np.log(np.maximum(full[ys, xs], 1e-12)), 1)[0]
-    direction = ((axis_deg if decay < 0 else axis_deg + 180.0) + 180.0) % 360.0 - 180.0
-    k = int(round(direction / 90.0)) % 4  # quarter turns after which the light travels roughly +x
+    rough = ((axis_deg if decay < 0 else axis_deg + 180.0) + 180.0) % 360.0 - 180.0
+    k = int(round(rough / 90.0)) % 4  # quarter turns after which the light travels roughly +x
     full_k, lit_k, images = np.rot90(full, k), np.rot90(lit, k), np.rot90(stack, k, axes=(1, 2))
-    slope = math.tan(math.radians(direction - 90.0 * k))  # px the rays move down per px along x
+    slope = math.tan(math.radians(rough - 90.0 * k))  # px the rays move down per px along x
     x0 = _wall(full_k, lit_k, slope)[0]
-    span = np.flatnonzero(lit_k[:, min(max(int(x0), 0), lit_k.shape[1] - 1)])
-    rough = _fit_period(np.nonzero(lit_k)[0] + 0.5 - slope * (np.nonzero(lit_k)[1] + 0.5 - x0),
-                        images[:, lit_k] / np.maximum(images[:, lit_k].mean(axis=0), 1e-300) - 1.0,
-                        max(float(np.ptp(span)) / 2, 2.5))[0] if len(span) > 2 else 8.0
-    slope, direction_sd = _slope(images, lit_k, x0, slope, rough)
-    direction = 90.0 * k + math.degrees(math.atan(slope))
-    direction = (direction + 180.0) % 360.0 - 180.0
+    ys, xs = np.nonzero(lit_k)
+    period = _fit_period(ys + 0.5 - slope * (xs + 0.5 - x0), images[:, lit_k] / np.maximum(images[:, lit_k].mean(axis=0), 1e-300) - 1.0,
+                         max(float(np.ptp(ys)) / 2, 2.5))[0]
+    slope, direction_sd = _slope(images, lit_k, x0, slope, period)
+    direction = (90.0 * k + math.degrees(math.atan(slope)) + 180.0) % 360.0 - 180.0
     x0, entry_sd, y_lo, y_hi = _wall(full_k, lit_k, slope)
-    yy, xx = np.mgrid[0:full_k.shape[0], 0:full_k.shape[1]] + 0.5
-    near = lit_k & (xx > x0) & (xx < x0 + 6)  # the first pixels, traced back along their rays to the wall
-    y_wall = (yy - slope * (xx - x0))[near]
-    values = images[:, near]
-    low, high = values.min(axis=0), values.max(axis=0)
-    contrast = float(np.median((high - low) / np.maximum(high + low, 1e-12)))
-    if contrast < MIN_CONTRAST:
-        raise LocateError(f"the stripes are not resolved at the entry: contrast {contrast:.3f} ((max - min) / (max + min)), "
-                          f"below {MIN_CONTRAST:g}; focus the projector or widen the stripes")
-    values = values - values.mean(axis=0)
-    period, period_sd, phases, harmonic = _fit_period(y_wall - y_lo, values, (y_hi - y_lo) / 2)
-    sense = 1.0
-    if len(stack) > 2 and np.mod(phases[1] - phases[0], 2 * np.pi) > np.pi:  # the names' order runs against +y
-        sense = -1.0
-        period, period_sd, phases, harmonic = _fit_period(y_hi - y_wall, values, (y_hi - y_lo) / 2)
-    width = period / 2.0
-    # a square wave's third harmonic is a third of its first, less the pixel's footprint and the blur; below 3.5 px
-    # stripes the footprint and a little blur leave too little of it to tell, and they are taken as stripes
-    kind = kind or ("stripes" if width < 3.5 or harmonic > THIRD else "sine")
-    # image k's fundamental peaks at u = k s + w / 2 (stripes: (u - k s) mod 2w < w) or u = k s (sinusoids); image 0
-    # is the one whose pattern starts nearest the lit span's start, which is the origin of u
-    peak = width / 2.0 if kind == "stripes" else 0.0
-    offsets = (phases / (2 * np.pi) * period - peak + period / 2.0) % period - period / 2.0
-    first = int(np.argmin(np.abs(offsets)))
-    offset = offsets[first]
-    order = tuple(int(i) for i in np.argsort(np.mod(phases - phases[first], 2 * np.pi)))
-    ends = (y_lo + offset, y_hi) if sense > 0 else (y_hi - offset, y_lo)
+    width, width_sd, order, ends, kind, contrast = _stripes(images, lit_k, x0, slope, (y_lo, y_hi), kind)
     back = _back(k, full_k.shape)
     entry = tuple(tuple(float(v) for v in back(x0, y)) for y in ends)
-    return Located(entry, entry_sd, float(direction), direction_sd, float(width), period_sd / 2.0, order, kind, contrast)
+    return Located(entry, entry_sd, float(direction), direction_sd, width, width_sd, order, kind, contrast)
