@@ -35,6 +35,17 @@ def _absolute(path):
     return path.parent.resolve() / path.name
 
 
+def _apart(path, target, inputs, kind):
+    """Refuse an output that is, lies inside or contains one of ``inputs`` (also through links)."""
+    for given in inputs:
+        source = Path(given).resolve()
+        for candidate in {target, target.resolve()}:
+            if candidate == source or source in candidate.parents:
+                raise OutputError(f"{path}: --out is or lies inside the input {given}; choose a {kind} outside it")
+            if candidate in source.parents:
+                raise OutputError(f"{path}: --out contains the input {given}; replacing it would delete the input")
+
+
 def check_output(path, *, force=False, inputs=()):
     """Refuse an output folder that would harm an input or something scatterscope did not write.
 
@@ -47,13 +58,7 @@ def check_output(path, *, force=False, inputs=()):
     OutputError
     """
     target = _absolute(path)
-    for given in inputs:
-        source = Path(given).resolve()
-        for candidate in {target, target.resolve()}:
-            if candidate == source or source in candidate.parents:
-                raise OutputError(f"{path}: --out is or lies inside the input {given}; choose a folder outside it")
-            if candidate in source.parents:
-                raise OutputError(f"{path}: --out contains the input {given}; replacing it would delete the input")
+    _apart(path, target, inputs, "folder")
     for parent in reversed(target.parents):
         if parent.exists() and not parent.is_dir():
             raise OutputError(f"{path}: --out runs through {parent}, which is a file, not a folder")
@@ -83,10 +88,7 @@ def check_output_file(path, *, force=False, signature, inputs=()):
     OutputError
     """
     target = _absolute(path)
-    for given in inputs:
-        source = Path(given).resolve()
-        if target.resolve() == source or source in target.resolve().parents:
-            raise OutputError(f"{path}: --out is or lies inside the input {given}; choose a file outside it")
+    _apart(path, target, inputs, "file")
     if not target.parent.is_dir():
         raise OutputError(f"{path}: --out's folder {target.parent} does not exist")
     if target.is_dir():

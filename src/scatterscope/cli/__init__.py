@@ -84,7 +84,6 @@ def _parser():
     media.add_parsers(sub)
     dilution.add_parsers(sub)
     rig.add_parsers(sub)
-    rig.add_init_parser(sub)
 
     d = sub.add_parser("demo", help="simulate the built-in milk-like capture, analyse it, and compare with the truth")
     d.add_argument("--out", type=Path, default=Path("demo-out"), help="output folder (default demo-out)")

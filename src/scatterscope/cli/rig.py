@@ -36,6 +36,7 @@ def add_parsers(sub):
     c.add_argument("--margin-mm", type=number, default=0.0, help="grid beyond the board's outline on every side, mm (default 0)")
     c.add_argument("--out", type=Path, required=True, help="the TOML file to write (a preview PNG goes beside it)")
     c.add_argument("--force", action="store_true", help="replace files calibrate wrote")
+    _add_init_parser(sub)
 
 
 def _preview(image, cal):
@@ -82,7 +83,7 @@ def run_calibrate(args):
 INIT_SIGNATURE = "scatterscope init"  # the first line of every capture.toml init writes: what --force may replace
 
 
-def add_init_parser(sub):
+def _add_init_parser(sub):
     i = sub.add_parser("init", help="write capture.toml from a folder of images: the beam, its entry and the stripes found")
     i.add_argument("folder", type=Path, help="the capture folder, holding the images")
     i.add_argument("--images", required=True, metavar="GLOB", help='the pattern images, relative to FOLDER (quote it: "cam_*.png")')
@@ -143,7 +144,7 @@ def _names(args):
     return order, kind
 
 
-def _description(args, names, kind, camera, located, grid):
+def _description(args, names, camera, located, grid):
     """``capture.toml``'s tables from what ``locate`` found on the ``(rows, cols)`` grid."""
     return {"format": "scatterscope-capture/1", "camera": camera,
             "medium": {"region": [0, 0, grid[1], grid[0]], "height_mm": args.height},
@@ -193,7 +194,7 @@ def run_init(args):
         found = locate(stack, full, kind)
     except LocateError as exc:
         raise UsageError(f"init: {args.folder}: {exc}") from None
-    description = _description(args, names, kind, camera, found, draft.shape)
+    description = _description(args, names, camera, found, draft.shape)
     _read_through(args.folder, description)  # every check of the reader, before capture.toml is written
     comment = [f"{INIT_SIGNATURE}: the geometry found in {len(names)} {found.kind} images "
                f"(entry +- {found.entry_sd:.2f} px, direction +- {found.direction_sd:.2f} deg, width +- {found.width_sd:.3f} px)"]
