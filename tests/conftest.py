@@ -46,3 +46,18 @@ def milk_analysis(tmp_path_factory):
                  "--no-noise", "--bits", "32", "--blur", "0", "--out", str(root / "cap")]) == 0
     assert main(["analyze", str(root / "cap"), "--out", str(root / "an")]) == 0
     return root / "an"
+
+
+# The slowest tests first (about 40-100 s each on a CI worker, tests/*: --durations), so that two workers
+# end together instead of one running a long group alone at the end (longest processing time first).
+SLOW_FIRST = ("test_slab.py", "test_cli.py::test_demo", "test_mitsuba_analysis.py", "test_analysis.py::test_a_preset",
+              "test_sine_analysis.py::test_analyze", "test_analysis.py::test_corrected_fit", "test_batch.py",
+              "test_analysis.py::test_intervals", "test_report.py", "test_viewer.py", "test_dilution.py", "test_init.py")
+
+
+def pytest_collection_modifyitems(items):
+    def rank(item):
+        name = item.nodeid.split("/")[-1]
+        return next((i for i, slow in enumerate(SLOW_FIRST) if name.startswith(slow)), len(SLOW_FIRST))
+
+    items.sort(key=rank)  # stable: the rest keep their order

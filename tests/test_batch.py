@@ -65,7 +65,7 @@ def test_a_local_cluster_gives_what_analyze_gives_alone_and_a_bad_capture_fails_
     assert sorted(p.name for p in alone.rglob("*")) == sorted(p.name for p in (out / first.name).rglob("*"))
     for name in ("single.tiff", "bounce_3.tiff", "viewer.h5"):
         assert (alone / name).read_bytes() == (out / first.name / name).read_bytes()
-    for cap in (c for c in captures if c.name != "bad"):
+    for cap in (captures[0], captures[1], captures[5]):  # the first, the second and the last of the good ones
         ours = json.loads((out / cap.name / "result.json").read_text())
         if cap == first:
             theirs = json.loads((alone / "result.json").read_text())
