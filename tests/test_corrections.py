@@ -162,3 +162,31 @@ def test_corrections_refused_with_the_key(tmp_path, clean, camera, extra, key, m
     with pytest.raises(CaptureError) as err:
         read_capture(folder)
     assert f"{key}:" in str(err.value) and message in str(err.value) and str(folder) in str(err.value)  # file and key
+
+
+@pytest.mark.parametrize("precision", ["half", "float"])
+def test_openexr_images_read_as_the_float_tiffs_they_hold(tmp_path, clean, precision):
+    import OpenEXR
+
+    cap, images = clean
+    folder = tmp_path / "exr"
+    folder.mkdir()
+    kind = np.float16 if precision == "half" else np.float32
+    for path, image in images.items():
+        with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+                          {"Y": image.astype(kind)}) as f:
+            f.write(str(folder / f"{path.stem}.exr"))
+    description = {"format": "scatterscope-capture/1", **cap.description()}
+    description["patterns"] = {**description["patterns"], "images": [f"{p.stem}.exr" for p in cap.images],
+                               "full": f"{cap.full.stem}.exr"}
+    write_toml(folder / "capture.toml", description)
+    got, want = frames(folder), frames(cap.folder)
+    # float: exact; half: within its 11-bit significand
+    np.testing.assert_allclose(got, want, rtol=0 if precision == "float" else 2.0**-11, atol=0)
+    rgb = tmp_path / "two.exr"
+    with OpenEXR.File({"type": OpenEXR.scanlineimage}, {"Y": np.zeros((4, 4), np.float32), "A": np.ones((4, 4), np.float32)}) as f:
+        f.write(str(rgb))
+    from scatterscope.capture._images import probe
+
+    with pytest.raises(CaptureError, match="OpenEXR channels"):
+        probe(rgb, "patterns.images")

@@ -1,4 +1,4 @@
-"""Image files of a capture: header probes and decoding (PNG and TIFF)."""
+"""Image files of a capture: header probes and decoding (PNG, TIFF and OpenEXR)."""
 
 from __future__ import annotations
 
@@ -21,6 +21,8 @@ def decode(path, key):
     try:
         if path.suffix.lower() == ".png":
             return read_png(path)
+        if path.suffix.lower() == ".exr":
+            return _read_exr(path)
         import tifffile
 
         with tifffile.TiffFile(path) as tif:
@@ -42,6 +44,8 @@ def probe(path, key):
     try:
         if path.suffix.lower() == ".png":
             shape, dtype = png_header(path)
+        elif path.suffix.lower() == ".exr":
+            shape, dtype = _exr_header(path, key)
         elif path.suffix.lower() in (".tif", ".tiff"):
             import tifffile
 
@@ -49,7 +53,7 @@ def probe(path, key):
                 page = tif.pages[0]
                 shape, dtype = tuple(page.shape), np.dtype(page.dtype)
         else:
-            raise CaptureError(f"{path}: {key}: not a PNG or TIFF file name")
+            raise CaptureError(f"{path}: {key}: not a PNG, TIFF or OpenEXR file name")
     except CaptureError:
         raise
     except Exception as exc:  # any header failure is an unreadable image, named
@@ -64,6 +68,36 @@ def probe(path, key):
         raise CaptureError(f"{path}: {key}: {shape[1]} x {shape[0]} px is beyond the limit of "
                            f"{LIMITS['image_pixels'] / 1e6:g} megapixels per image (docs/capture.md, Limits)")
     return shape, dtype
+
+
+def _openexr(path, key):
+    try:
+        import OpenEXR
+    except ImportError:
+        raise CaptureError(f"{path}: {key}: reading OpenEXR needs the OpenEXR package: pip install 'scatterscope[exr]'") from None
+    return OpenEXR
+
+
+def _exr_header(path, key):
+    """Shape and sample type (half and float are read as float32) from an OpenEXR header; grey or R, G, B."""
+    with _openexr(path, key).File(str(path), header_only=True) as f:  # the header lives as long as the file is open
+        (x0, y0), (x1, y1) = f.header()["dataWindow"]
+        names = sorted(c.name for c in f.header()["channels"])
+    if names not in (["B", "G", "R"],) and len(names) != 1:
+        raise CaptureError(f"{path}: {key}: OpenEXR channels {names}; one (grey) or R, G, B are read")
+    return (int(y1 - y0 + 1), int(x1 - x0 + 1), 1 if len(names) == 1 else 3), np.dtype(np.float32)
+
+
+def _read_exr(path):
+    with _openexr(path, "image").File(str(path)) as f:
+        channels = {name: c.pixels for name, c in f.channels().items()}
+    if "RGB" in channels:
+        image = channels["RGB"]
+    elif len(channels) == 1:
+        image = next(iter(channels.values()))
+    else:
+        image = np.stack([channels[c] for c in "RGB"], axis=-1)
+    return np.ascontiguousarray(image, dtype=np.float32)
 
 
 def image_format(sets, table="patterns"):
