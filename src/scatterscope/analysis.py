@@ -218,6 +218,25 @@ def capture_slab(capture, index=1.0):
                 float(index))
 
 
+def options_with_defaults(given):
+    """``analyze``'s keyword options with its defaults filled in, so that the same analysis is recorded alike
+    (``result.json``'s ``inputs``).
+
+    Raises
+    ------
+    ValueError
+        An option ``analyze`` does not take.
+    """
+    import inspect
+
+    defaults = {name: p.default for name, p in inspect.signature(analyze).parameters.items()
+                if p.kind is p.KEYWORD_ONLY and name != "progress"}
+    unknown = set(given) - set(defaults)
+    if unknown:
+        raise ValueError(f"unknown analysis options {sorted(unknown)}; analyze takes {sorted(defaults)}")
+    return {**defaults, **given}
+
+
 def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, progress=None, compare=True,
             refractive_index=1.0):
     """Analyse every channel of ``capture`` (paper Sec. 5, with the separation modelled).

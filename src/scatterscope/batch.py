@@ -16,7 +16,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from .analysis import analyze
+from .analysis import analyze, options_with_defaults
 from .capture import CaptureError, read_capture
 from .fit import AnalysisError
 from .limits import LimitError
@@ -211,7 +211,10 @@ def batch(captures, client=None, *, out, force=False, retries=0, threads_per_wor
     import pandas as pd
 
     captures, names, out = check_batch(captures, out)
-    analyze_options = _options(analyze_options)
+    try:
+        analyze_options = options_with_defaults(analyze_options)
+    except ValueError as exc:
+        raise BatchError(str(exc)) from None
     _make_out(out, names)
     with contextlib.ExitStack() as stack:
         if client is None:
@@ -232,18 +235,6 @@ def check_batch(captures, out):
     if not captures:
         raise BatchError("no captures given")
     return captures, _names(captures), _check_out(out, captures)
-
-
-def _options(given):
-    """``analyze``'s keyword options with its defaults filled in: the same analysis is recorded alike (``inputs``)."""
-    import inspect
-
-    defaults = {name: p.default for name, p in inspect.signature(analyze).parameters.items()
-                if p.kind is p.KEYWORD_ONLY and name != "progress"}
-    unknown = set(given) - set(defaults)
-    if unknown:
-        raise BatchError(f"unknown analysis options {sorted(unknown)}; analyze takes {sorted(defaults)}")
-    return {**defaults, **given}
 
 
 def _run(client, captures, names, out, how, retries, progress, options):

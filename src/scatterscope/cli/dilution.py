@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..analysis import analyze
+from ..analysis import analyze, options_with_defaults
 from ..capture import read_capture
 from ..dilution import fit_series
 from ..fit import AnalysisError
@@ -47,8 +47,7 @@ def run_dilution(args):
     _check(args)
     check_output(args.out, force=args.force, inputs=args.captures)
     captures = [read_capture(c) for c in args.captures]  # every refusal before any analysis
-    options = {"model": args.model, "estimator": args.estimator, "blur": None, "compare": False, "refractive_index": 1.0,
-               "strict": True}
+    options = options_with_defaults({"model": args.model, "estimator": args.estimator, "compare": False})
     analysed, listing = [], []
     for cap, c in zip(captures, args.concentrations):
         try:
