@@ -187,7 +187,7 @@ def test_an_estimate_on_a_bound_gets_the_part_of_its_interval_inside():
 
 
 def test_intervals_hold_the_truth_as_often_as_they_claim(tmp_path):
-    # The coverage study's smallest version (benchmarks/coverage.py has 48 slab cases): four seeds of the
+    # The coverage study's smallest version (benchmarks/bench_coverage.py has 48 slab cases): four seeds of the
     # realistic rig. With 95 % intervals, three or more of the four miss the truth with probability 5e-4; and
     # the RMS error over the seeds, s, against the claimed standard deviation (half-width / 1.96) has
     # 4 s^2 / sigma^2 ~ chi^2(4), so s / sigma lies in [0.15, 2.15] with probability 0.998.

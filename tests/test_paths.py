@@ -101,3 +101,46 @@ def test_block_means_skip_masked_pixels_and_keep_partial_blocks():
     assert means[0] == pytest.approx((image[:4, :4].sum() - image[0, 0]) / 15)
     assert means[3] == pytest.approx(image[4, 4:].mean())
     assert blocks.mean(np.ones((5, 6)), power=2)[1] == pytest.approx(1 / 8)  # variance of a mean of 8
+
+
+def test_halves_are_the_two_halves_of_the_batches():
+    # the fit's two independent halves: each the mean of its own batches, together the images of all photons
+    paths = trace_paths(0.25, GEO, SLAB, g=0.4, bounces=5, photons=40_000, tail=(3, 0.5))
+    halves = paths.unit_images(0.26, 0.45, PATTERNS, slopes=True, halves=True)
+    np.testing.assert_allclose(halves.mean(axis=0), paths.unit_images(0.26, 0.45, PATTERNS, slopes=True),
+                               rtol=1e-10, atol=1e-14)
+    batches = paths.unit_images(0.26, 0.45, PATTERNS, per_batch=True)
+    half = paths.batches // 2
+    for h, part in enumerate((batches[:half], batches[half:])):
+        np.testing.assert_allclose(halves[h, 0], part.mean(axis=0), rtol=1e-10, atol=1e-14)
+    assert not np.allclose(halves[0, 0, :, 1:], halves[1, 0, :, 1:])  # orders >= 2 differ: other photons
+
+
+def test_the_final_fit_is_not_pulled_toward_its_anchor():
+    # 1-px stripes: the separated I1 far along the beam is mostly the multiple orders' Monte Carlo noise,
+    # and a least-squares fit on paths reweighted from one anchor follows the anchor (the noise grows away
+    # from it). Started at g = -0.2 and +0.2 (truth 0), the anchored Gauss-Newton must end within the model's
+    # own noise of each other (2.5 standard deviations of a difference) and within 3 standard errors of the
+    # truth; Gauss-Newton from one anchor, as the fit did before, ends 0.25 apart and fails the first check.
+    from scatterscope import fit as f
+    patterns = [Pattern(1.0, 0.0, blur=0.3), Pattern(1.0, 1.0, blur=0.3)]
+    sigma_t, sigma_s = 0.3, 0.27
+    data = f.SlabCaptureModel(GEO, patterns, "fit", 14, SLAB, photons=1_600_000, seed=7)
+    single, multiple = data.separated(sigma_t, 0.0, sigma_s, 0.3)
+
+    def fit(start, method):
+        model = f.SlabCaptureModel(GEO, patterns, "fit", 14, SLAB, photons=200_000, seed=1)
+        objective = f._Objective(model, single, multiple, 0.3, block=4)
+        model.anchor(sigma_t, start)
+        c = objective.weigh_by_model(sigma_t, start, sigma_s, 0.3)
+        theta, jac, res = method(objective, np.array([sigma_t, sigma_s, start, c, 0.3]), False)
+        noise = float(f._model_noise(objective, theta, jac)[2, 2])
+        return theta[2], np.sqrt(noise), np.sqrt(noise + f._residual_covariance(jac, res, objective.shapes)[2, 2])
+
+    (low, noise_low, error_low), (high, noise_high, error_high) = (fit(start, f._anchored_gauss_newton)
+                                                                   for start in (-0.2, 0.2))
+    bound = 2.5 * np.hypot(noise_low, noise_high)
+    assert abs(high - low) < bound, (low, high, bound)  # measured 0.047 against 0.087
+    assert abs(low) < 3 * error_low and abs(high) < 3 * error_high, (low, high, error_low, error_high)
+    plain = [fit(start, lambda o, t, free: f._gauss_newton(o, t, free, steps=3))[0] for start in (-0.2, 0.2)]
+    assert abs(plain[1] - plain[0]) > bound, plain

@@ -412,11 +412,12 @@ class SlabCaptureModel(CaptureModel):
     def _lit_patterns(self, blur):
         return [replace(p, blur=max(blur, 0.0)) for p in self.patterns] + [None]
 
-    def _images(self, sigma_t, g, blur, per_batch=False, slopes=False):
+    def _images(self, sigma_t, g, blur, per_batch=False, slopes=False, halves=False):
         """Every pattern's and, last, the full illumination's unit bounce images, camera frame (``SlabPaths.unit_images``)."""
         if self.paths is None:
             self.anchor(sigma_t, g)
-        return self.geometry.embed(self.paths.unit_images(sigma_t, g, self._lit_patterns(blur), per_batch, slopes))
+        return self.geometry.embed(self.paths.unit_images(sigma_t, g, self._lit_patterns(blur), per_batch, slopes,
+                                                          halves))
 
     def unit_images(self, sigma_t, g, pattern=None):
         if pattern is not None:
@@ -436,9 +437,10 @@ class SlabCaptureModel(CaptureModel):
             self._cache[key] = self._images(sigma_t, g, blur)[:-1]
         return self._cache[key]
 
-    def pattern_slopes(self, sigma_t, g, blur):
-        """``(4, N, K, rows, cols)``: ``pattern_images`` and their derivatives in ``sigma_t``, ``g`` and ``blur``."""
-        return self._images(sigma_t, g, blur, slopes=True)[:, :-1]
+    def pattern_slopes(self, sigma_t, g, blur, halves=False):
+        """``(4, N, K, rows, cols)``: ``pattern_images`` and their derivatives in ``sigma_t``, ``g`` and ``blur``;
+        ``(2, 4, N, K, rows, cols)`` with ``halves``: the same from each half of the photons, independent."""
+        return self._images(sigma_t, g, blur, slopes=True, halves=halves)[..., :-1, :, :, :]
 
     def batch_pattern_images(self, sigma_t, g, blur):
         """``(B, N, K, rows, cols)``: the pattern images of each Monte Carlo batch (the same paths as ``pattern_images``)."""
@@ -553,13 +555,35 @@ class _Objective:
         Weights ``1 / (|I| + floor)^2`` made from noisy data are largest
         where the noise came out low, and the fit leans toward those values
         (a bias that grows where the relative noise does, far from the
-        beam); the model's values carry no noise. Returns that ``c``.
+        beam); the model's values carry no noise. A Monte Carlo model's
+        own noise is added to the data's (``fit_weights``): where it
+        dominates (the separated ``I1`` far along a beam under 1-px
+        stripes, made of the multiple orders' noise) a block counts as
+        little as it says. Returns that ``c``.
         """
         c = self.at(sigma_t, g, sigma_s, blur)[0]
         modelled = self.modelled(sigma_t, g, sigma_s, blur)
+        spread = [None if v is None else np.array(v, float) for v in self.spread]
+        batches = self.batch_modelled(sigma_t, g, sigma_s, blur)
+        if batches is not None:  # the model's own noise: the variance of the mean of its batches
+            noise = [c * c * np.var(b, axis=0, ddof=1) / len(b) for b in batches]
+            spread = [n if v is None else v + n for v, n in zip(spread, noise)]
         self.weights = tuple(np.where(w > 0, fit_weights(c * np.asarray(m), v), 0.0)
-                             for w, m, v in zip(self.weights, modelled, self.spread))
+                             for w, m, v in zip(self.weights, modelled, spread))
         return c
+
+    def batch_modelled(self, sigma_t, g, sigma_s, blur):
+        """``modelled`` of each of a Monte Carlo model's batches, ``(B, ...)`` per part; ``None`` for a
+        deterministic model or a separation that is not linear (their mean is then not ``modelled``)."""
+        if not hasattr(self.model, "batch_pattern_images") or self.model.estimator != "fit":
+            return None
+        weights = float(sigma_s) ** np.arange(1, self.model.bounces + 1)
+        parts = []
+        for batch in self.model.batch_pattern_images(sigma_t, g, blur):
+            sep = separate((im[..., None] for im in _weighted(batch, weights)), self.model.patterns,
+                           self.model.geometry, estimator=self.model.estimator)
+            parts.append(self.reduce((sep.single[..., 0].astype(float), sep.multiple[..., 0].astype(float))))
+        return [np.stack(part) for part in zip(*parts)]
 
     @property
     def shapes(self):
@@ -634,7 +658,10 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     fine = _Objective(model, single, multiple, blur, **objective)
     theta = np.array([sigma_t, sigma_s, g, fine.weigh_by_model(sigma_t, g, sigma_s, blur), blur])
     # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
-    theta, jac, res = _gauss_newton(fine, theta, fit_blur, steps=0 if model is search else 3)
+    if hasattr(model, "anchor") and getattr(model, "estimator", None) == "fit":
+        theta, jac, res = _anchored_gauss_newton(fine, theta, fit_blur)
+    else:
+        theta, jac, res = _gauss_newton(fine, theta, fit_blur, steps=0 if model is search else 3)
     cov = np.full((5, 5), np.nan)
     cov[:jac.shape[1], :jac.shape[1]] = _residual_covariance(jac, res, fine.shapes)
     noise = _model_noise(fine, theta, jac)
@@ -818,16 +845,17 @@ def _jacobian(objective, theta, fit_blur=True):
     return np.stack(cols, axis=1), base
 
 
-def _slope_jacobian(objective, theta, fit_blur):
+def _slope_jacobian(objective, theta, fit_blur, slopes=None):
     """``_jacobian`` from the model's exact slopes in ``(sigma_t, g, blur)``, ``sigma_s`` and ``c`` by hand.
 
     The ``fit`` separation is linear in the images, so the separation of a
     slope is the slope of the separation: one separation of five channels
-    (the value and its four slopes) gives every column.
+    (the value and its four slopes) gives every column. ``slopes``: the
+    model's ``pattern_slopes`` at ``theta``, if already made.
     """
     sigma_t, sigma_s, g, c, blur = theta
     model = objective.model
-    slopes = model.pattern_slopes(sigma_t, g, blur)
+    slopes = model.pattern_slopes(sigma_t, g, blur) if slopes is None else slopes
     k = np.arange(1, slopes.shape[2] + 1)
     w, dw = sigma_s**k, k * sigma_s ** (k - 1.0)
     # channels: the value, d/dsigma_t, d/dsigma_s, d/dg, d/dblur
@@ -841,6 +869,42 @@ def _slope_jacobian(objective, theta, fit_blur):
 
     cols = [column(1, c), column(2, c), column(3, c), column(0, 1.0)] + ([column(4, c)] if fit_blur else [])
     return np.stack(cols, axis=1), base
+
+
+def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(0.2, 0.1, 0.2)):
+    """Gauss-Newton on a model of reweighted paths, anchored anew at every step, from ``theta``.
+
+    A model reweighted away from its anchor is noisier the farther it is,
+    and a least-squares misfit, which holds the model's noise squared,
+    pulls the estimate back toward the anchor (for 1-px stripes at
+    ``g = 0`` it followed the anchor half-way: anchored at ``g`` 0.4 the
+    fit ended at 0.21). Here each step is taken at the anchor, with the
+    gradient ``(J_A^T r_B + J_B^T r_A) / 2`` of two independent halves of
+    the photons, whose noises multiply but do not square, so it has no
+    pull of its own. Its noise shows in ``(J_A^T r_B - J_B^T r_A) / 2``,
+    which has the same spread and no signal. Steps are scaled to move at
+    most ``reach`` in ``(log sigma_t, albedo, g)``; the search ends at
+    the anchor where every step is within ``tol`` of its parameter's
+    standard error plus its noise, or at the ``steps``-th anchor.
+
+    Returns the parameters (the last anchor), the Jacobian and the residual there (all the photons).
+    """
+    model, free = objective.model, 5 if fit_blur else 4
+    for count in range(1, steps + 1):
+        model.anchor(theta[0], theta[2])
+        halves = model.pattern_slopes(theta[0], theta[2], theta[4], halves=True)
+        (jac_a, res_a), (jac_b, res_b) = (_slope_jacobian(objective, theta, fit_blur, h) for h in halves)
+        jac, res = (jac_a + jac_b) / 2, (res_a + res_b) / 2
+        normal = _inverse_normal(jac)
+        step = -normal @ (jac_a.T @ res_b + jac_b.T @ res_a) / 2
+        noise = normal @ (jac_a.T @ res_b - jac_b.T @ res_a) / 2
+        spread = np.sqrt(np.diag(normal) * float(res @ res) / max(res.size - free, 1))
+        if count == steps or np.all(np.abs(step) <= tol * spread + np.abs(noise)):
+            return theta, jac, res
+        albedo = theta[1] / theta[0]
+        moves = np.array([step[0] / theta[0], (step[1] - albedo * step[0]) / theta[0], step[2]])
+        step *= min(1.0, *(r / max(abs(m), 1e-300) for r, m in zip(reach, moves)))
+        theta = _bounded(theta + np.append(step, [0.0] * (5 - free)))
 
 
 def entry_pixels(geometry, depth=1.5, margin=2.0):

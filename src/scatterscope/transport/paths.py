@@ -199,30 +199,42 @@ class SlabPaths:
             value[2] = value[0] * _hg_score(0.0, g)  # I_1 goes as p_g(pi/2)
         return value
 
-    def unit_images(self, sigma_t, g, patterns, per_batch=False, slopes=False):
+    def unit_images(self, sigma_t, g, patterns, per_batch=False, slopes=False, halves=False):
         """Bounce images at ``sigma_s = 1`` for ``(sigma_t, g)`` (1/px), region-local: ``(N, K, ny, nx)`` for
         the ``N`` patterns (``None``: all lit); ``(B, N, K, ny, nx)``, each Monte Carlo batch's, with
         ``per_batch``; ``(4, N, K, ny, nx)`` with ``slopes``: the images and their derivatives in
-        ``sigma_t``, ``g`` and every pattern's blur (px), exact for these paths (not per batch).
+        ``sigma_t``, ``g`` and every pattern's blur (px), exact for these paths (not per batch); with
+        ``halves`` a leading axis of 2: the same from each half of the batches, independent of each other.
 
         ``I_1`` is the closed form (``slab_single``), as in ``render_slab``.
         """
         geometry, columns = self.geometry, 4 if slopes else 1
         groups = self.batches if per_batch else min(self.batches, get_num_threads())
+        if halves:  # an even number of groups, the first half of them holding the first half of the batches
+            groups = 2 * max(1, min(self.batches // 2, -(-groups // 2)))
         check_memory(8 * groups * self.bounces * geometry.ny * geometry.nx * len(patterns) * columns,
                      "the reweighted images")
         out = np.zeros((groups, self.bounces, geometry.ny * geometry.nx, len(patterns), columns))
+        bounds = np.linspace(0, self.batches, groups + 1).astype(np.int64)
         for run, (lit, slope) in zip(self.runs, self._lit(patterns, slopes)):
-            starts = np.linspace(0, self.batches, groups + 1).astype(np.int64) * run.per_batch
-            _reweight(out, starts, run.pix, run.contrib, run.dist, run.up, run.scat, lit, slope, run.first,
-                      float(sigma_t) - self.sigma_t, float(g), self.g)
+            _reweight(out, bounds * run.per_batch, run.pix, run.contrib, run.dist, run.up, run.scat, lit, slope,
+                      run.first, float(sigma_t) - self.sigma_t, float(g), self.g)
         # the contributions are at albedo 1 of the anchor: order k at sigma_s = sigma_t0, hence sigma_t0^-k
         out *= (self.sigma_t ** -np.arange(1.0, self.bounces + 1))[:, None, None, None]
         out = np.moveaxis(out, (4, 3), (1, 2)).reshape(groups, columns, len(patterns), self.bounces, geometry.ny,
                                                        geometry.nx)
-        out = out[:, 0] if per_batch else out.sum(axis=0) / self.batches
+        if per_batch:
+            out = out[:, 0]
+        elif halves:
+            middle = groups // 2
+            out = np.stack([out[:middle].sum(axis=0) / bounds[middle],
+                            out[middle:].sum(axis=0) / (self.batches - bounds[middle])])
+        else:
+            out = out.sum(axis=0) / self.batches
         out[..., 0, :, :] = self._single(sigma_t, g, patterns, slopes and not per_batch)
-        return out if per_batch or slopes else out[0]
+        if slopes or per_batch:
+            return out
+        return out[:, 0] if halves else out[0]
 
     def full_illumination(self, sigma_t, g):
         """``SlabBounces`` under full illumination at ``(sigma_t, g)``, their noise from the batches' spread."""

@@ -10,7 +10,7 @@ case slanted by 20 degrees: 48 in all. Prints, for each parameter, the
 share of cases whose interval holds the truth and the median interval
 width, and writes every case to ``--json``.
 
-    python benchmarks/coverage.py [--cases 48] [--size 80x60] [--json coverage.json]
+    python benchmarks/bench_coverage.py [--cases 48] [--size 80x60] [--json coverage.json]
 """
 
 from __future__ import annotations
