@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import tifffile
 
+from scatterscope._png import read_png
 from scatterscope.cli import main
 from scatterscope.limits import LIMITS
 from scatterscope.store import MARKER
@@ -111,11 +112,12 @@ def test_a_header_only_bomb_and_a_stream_larger_than_its_header(tmp_path, capsys
         out = tmp_path / f"out-{command}"
         refused(capsys, [command, cap] + ([] if command == "info" else ["--out", out]), names="b.png",
                 out=None if command == "info" else out)
-    # a 40 x 30 header over 400 MB of data: inflated no further than the header needs, then refused
+    # a 40 x 30 header over 400 MB of data: decoded as its header says (libpng stops at its last row)
     flood = lambda p: png(p, 40, 30, (b"\x00" * 100_001 for _ in range(4000)))  # noqa: E731
     (tmp_path / "f").mkdir()
     cap = png_capture(tmp_path / "f", small_png, flood)
-    refused(capsys, ["separate", cap, "--out", tmp_path / "f" / "o"], names="b.png", out=tmp_path / "f" / "o")
+    image = read_png(cap / "b.png")
+    assert image.shape == (30, 40) and image.dtype == np.uint8 and not image.any()
 
 
 def test_a_beam_that_misses_the_tank_is_refused_by_every_reader(capture, tmp_path, capsys):

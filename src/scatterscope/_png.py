@@ -1,17 +1,17 @@
-"""A small, exact PNG reader for linear camera images: grey or RGB, 8 or 16 bit.
+"""PNG for linear camera images: grey or RGB, 8 or 16 bit, its header read and checked before OpenCV decodes it.
 
 Pillow (13.0) silently reads a 16-bit RGB PNG as 8 bits, which would lose
-the low byte of a scientific capture; this reader decodes the samples as
-stored. Interlaced, palette, alpha and sub-byte PNGs are refused.
+the low byte of a scientific capture; OpenCV keeps the samples as stored.
+Interlaced, palette, alpha and sub-byte PNGs are refused from the header,
+before anything is decoded (a palette image would otherwise come back as
+RGB, which is no linear capture).
 """
 
 from __future__ import annotations
 
 import struct
-import zlib
 
 import numpy as np
-from numba import njit
 
 __all__ = ["PNGError", "png_header", "read_png"]
 
@@ -21,14 +21,6 @@ _CHANNELS = {0: 1, 2: 3}
 
 class PNGError(ValueError):
     """A PNG this reader cannot honour."""
-
-
-def _chunks(data):
-    pos = len(SIGNATURE)
-    while pos + 8 <= len(data):
-        length, kind = struct.unpack(">I4s", data[pos:pos + 8])
-        yield kind, data[pos + 8:pos + 8 + length]
-        pos += 12 + length
 
 
 def _parse_header(ihdr):
@@ -55,55 +47,14 @@ def png_header(path):
     return _parse_header(head[16:29])
 
 
-@njit(cache=True)
-def _unfilter(raw, rows, stride, bpp):
-    """Undo the per-row PNG filters (RFC 2083, Sec. 6) in place of a fresh buffer."""
-    out = np.zeros(rows * stride, np.uint8)
-    for r in range(rows):
-        kind = raw[r * (stride + 1)]
-        src = r * (stride + 1) + 1
-        dst = r * stride
-        for i in range(stride):
-            a = np.int32(out[dst + i - bpp]) if i >= bpp else 0
-            b = np.int32(out[dst - stride + i]) if r > 0 else 0
-            c = np.int32(out[dst - stride + i - bpp]) if (r > 0 and i >= bpp) else 0
-            x = np.int32(raw[src + i])
-            if kind == 1:
-                x += a
-            elif kind == 2:
-                x += b
-            elif kind == 3:
-                x += (a + b) // 2
-            elif kind == 4:
-                p = a + b - c
-                pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
-                x += a if (pa <= pb and pa <= pc) else (b if pb <= pc else c)
-            elif kind != 0:
-                return out, r
-            out[dst + i] = x & 0xFF
-    return out, -1
-
-
 def read_png(path):
-    """Decode a grey or RGB, 8- or 16-bit PNG into an array of its stored samples."""
-    with open(path, "rb") as f:
-        data = f.read()
-    if not data.startswith(SIGNATURE):
-        raise PNGError("not a PNG file")
-    chunks = list(_chunks(data))
-    if not chunks or chunks[0][0] != b"IHDR":
-        raise PNGError("missing IHDR chunk")
-    shape, dtype = _parse_header(chunks[0][1])
-    rows, bpp = shape[0], dtype.itemsize * (shape[2] if len(shape) == 3 else 1)
-    stride = shape[1] * bpp
-    try:  # inflate no further than the header needs: a stream that holds more is refused, not decoded
-        raw = zlib.decompressobj().decompress(b"".join(body for kind, body in chunks if kind == b"IDAT"),
-                                              rows * (stride + 1) + 1)
-    except zlib.error as exc:
-        raise PNGError(f"corrupt image data: {exc}") from None
-    if len(raw) != rows * (stride + 1):
-        raise PNGError(f"image data holds {len(raw)} bytes, the header needs {rows * (stride + 1)}")
-    out, bad_row = _unfilter(np.frombuffer(raw, np.uint8), rows, stride, bpp)
-    if bad_row >= 0:
-        raise PNGError(f"unknown filter type in row {bad_row}")
-    return out.view(dtype.newbyteorder(">")).astype(dtype).reshape(shape)
+    """Decode a grey or RGB, 8- or 16-bit PNG into an array of its stored samples (OpenCV), its header checked first."""
+    import cv2
+
+    shape, dtype = png_header(path)
+    image = cv2.imdecode(np.fromfile(path, np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise PNGError("corrupt image data")
+    if image.shape != shape or image.dtype != dtype:
+        raise PNGError(f"decoded as {image.shape} {image.dtype}, the header says {shape} {dtype}")
+    return image[..., ::-1].copy() if image.ndim == 3 else image

@@ -178,7 +178,8 @@ def build_report(folder):
         viewer = (f" The interactive <a href='viewer.html'>viewer</a> ({size / 1e6:.1f} MB) recombines the bounces "
                   "for any sigma_s and shows their angular distributions.")
     parts = [f"<h1>scatterscope analysis</h1><p>{html.escape(record['capture'])} &mdash; {record['estimator']} "
-             f"separation, {record['model']} model, coefficients in {record['unit']}.{viewer}</p>"]
+             f"separation, {record['model']} model, coefficients in {record['unit']}.{viewer}</p>"
+             + (f"<p>Intervals: {html.escape(record['interval_method'])}.</p>" if "interval_method" in record else "")]
     for c, ch in enumerate(record["channels"]):
         compared = ch.get("compared", {})
         others = "".join(f"<th>{html.escape(m)} model [95 % interval]</th>" for m in compared)
