@@ -72,15 +72,17 @@ def test_full_illumination_reports_the_noise_it_has():
 
 @pytest.mark.parametrize("block", [1, 4])
 def test_the_fits_exact_jacobian_matches_differences(block):
-    # fit._slope_jacobian (the paths' exact slopes through the linear separation) against central
+    # fit.jacobian.slope_jacobian (the paths' exact slopes through the linear separation) against central
     # differences of the same reweighted model, every column, blur included, per pixel and in blocks.
-    from scatterscope.fit import SlabCaptureModel, _Objective, _slope_jacobian
+    from scatterscope.fit import SlabCaptureModel
+    from scatterscope.fit.jacobian import slope_jacobian
+    from scatterscope.fit.objective import Objective
     patterns = [Pattern(4.0, float(k)) for k in range(8)]
     model = SlabCaptureModel(GEO, patterns, "fit", 6, SLAB, photons=20_000)
     single, multiple = model.separated(0.25, 0.3, 0.2, 0.4)
     theta = np.array([0.26, 0.19, 0.35, 1.1, 0.3])
-    objective = _Objective(model, single, multiple, 0.3, block=block)
-    exact, base = _slope_jacobian(objective, theta, True)
+    objective = Objective(model, single, multiple, 0.3, block=block)
+    exact, base = slope_jacobian(objective, theta, True)
     np.testing.assert_allclose(base, objective.theta_residual(theta), rtol=0, atol=1e-6 * np.abs(base).max())
     for i, h in enumerate((1e-4, 1e-4, 1e-4, 1e-4, 1e-3)):
         up, down = theta.copy(), theta.copy()
@@ -91,10 +93,10 @@ def test_the_fits_exact_jacobian_matches_differences(block):
 
 
 def test_block_means_skip_masked_pixels_and_keep_partial_blocks():
-    from scatterscope.fit import _Blocks
+    from scatterscope.fit.objective import Blocks
     weight = np.ones((5, 6))
     weight[0, 0] = 0.0
-    blocks = _Blocks(weight, 4)
+    blocks = Blocks(weight, 4)
     image = np.arange(30.0).reshape(5, 6)
     means = blocks.mean(image)
     assert blocks.count.tolist() == [15, 8, 4, 2]
@@ -122,25 +124,25 @@ def test_the_final_fit_is_not_pulled_toward_its_anchor():
     # from it). Started at g = -0.2 and +0.2 (truth 0), the anchored Gauss-Newton must end within the model's
     # own noise of each other (2.5 standard deviations of a difference) and within 3 standard errors of the
     # truth; Gauss-Newton from one anchor, as the fit did before, ends 0.25 apart and fails the first check.
-    from scatterscope import fit as f
+    from scatterscope.fit import SlabCaptureModel, corrected, objective, uncertainty
     patterns = [Pattern(1.0, 0.0, blur=0.3), Pattern(1.0, 1.0, blur=0.3)]
     sigma_t, sigma_s = 0.3, 0.27
-    data = f.SlabCaptureModel(GEO, patterns, "fit", 14, SLAB, photons=1_600_000, seed=7)
+    data = SlabCaptureModel(GEO, patterns, "fit", 14, SLAB, photons=1_600_000, seed=7)
     single, multiple = data.separated(sigma_t, 0.0, sigma_s, 0.3)
 
     def fit(start, method):
-        model = f.SlabCaptureModel(GEO, patterns, "fit", 14, SLAB, photons=200_000, seed=1)
-        objective = f._Objective(model, single, multiple, 0.3, block=4)
+        model = SlabCaptureModel(GEO, patterns, "fit", 14, SLAB, photons=200_000, seed=1)
+        target = objective.Objective(model, single, multiple, 0.3, block=4)
         model.anchor(sigma_t, start)
-        c = objective.weigh_by_model(sigma_t, start, sigma_s, 0.3)
-        theta, jac, res = method(objective, np.array([sigma_t, sigma_s, start, c, 0.3]), False)
-        noise = float(f._model_noise(objective, theta, jac)[2, 2])
-        return theta[2], np.sqrt(noise), np.sqrt(noise + f._residual_covariance(jac, res, objective.shapes)[2, 2])
+        c = target.weigh_by_model(sigma_t, start, sigma_s, 0.3)
+        theta, jac, res = method(target, np.array([sigma_t, sigma_s, start, c, 0.3]), False)
+        noise = float(uncertainty.model_noise(target, theta, jac)[2, 2])
+        return theta[2], np.sqrt(noise), np.sqrt(noise + uncertainty.residual_covariance(jac, res, target.shapes)[2, 2])
 
-    (low, noise_low, error_low), (high, noise_high, error_high) = (fit(start, f._anchored_gauss_newton)
+    (low, noise_low, error_low), (high, noise_high, error_high) = (fit(start, corrected._anchored_gauss_newton)
                                                                    for start in (-0.2, 0.2))
     bound = 2.5 * np.hypot(noise_low, noise_high)
     assert abs(high - low) < bound, (low, high, bound)  # measured 0.047 against 0.087
     assert abs(low) < 3 * error_low and abs(high) < 3 * error_high, (low, high, error_low, error_high)
-    plain = [fit(start, lambda o, t, free: f._gauss_newton(o, t, free, steps=3))[0] for start in (-0.2, 0.2)]
+    plain = [fit(start, lambda o, t, free: corrected._gauss_newton(o, t, free, steps=3))[0] for start in (-0.2, 0.2)]
     assert abs(plain[1] - plain[0]) > bound, plain

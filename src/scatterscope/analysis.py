@@ -109,7 +109,7 @@ class Result:
     model: str = "plane"
 
 
-# the corrected fit compares means over blocks of this many px a side (fit._Objective): a render's or a
+# the corrected fit compares means over blocks of this many px a side (fit.objective.Objective): a render's or a
 # camera's noise is heavy-tailed in the dim pixels, and per-pixel weights then favour the low ones
 FIT_BLOCK = 4
 SLAB_PHOTONS = (2_000_000, 200_000)  # the slab's final and search models (their Monte Carlo noise: docs/analysis.md)

@@ -1,0 +1,233 @@
+"""The corrected fit: the search, the final Gauss-Newton steps, the landscape of the misfit."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import optimize
+
+from .jacobian import jacobian, slope_jacobian
+from .objective import Objective, relative_rms
+from .uncertainty import G_BOUND, Estimate, inverse_normal, model_noise, residual_covariance
+
+
+def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, search_blur=False, search=None,
+                  progress=None, weights=None, variances=(None, None), block=1):
+    """Fit the modelled separation to the measured ``(I1, IM)``.
+
+    A trust-region search (SciPy's ``least_squares``, "trf") over ``(log sigma_t, albedo, g)`` (``c``
+    optimal inside, the projector blur held at ``blur``) on the cheaper
+    ``search`` model (``_search``), then on the full model Gauss-Newton steps of all five
+    parameters ``(sigma_t, sigma_s, g, c, blur)``, whose Jacobian also gives
+    the intervals: the residual's scatter, plus, for a Monte Carlo model, its
+    own noise (``model_noise``).
+
+    Parameters
+    ----------
+    single, multiple : ndarray
+        Measured separation, camera frames (NaN where masked).
+    model : CaptureModel
+        The forward model at the final resolution.
+    start : Estimate
+        Where to start (the naive estimate).
+    blur : float
+        First guess of the projector's blur, px (``estimate_blur``).
+    fit_blur : bool
+        Whether the blur may change (not when it is known): in the Gauss-Newton
+        steps, or in the search for a model that says ``search_blur`` (the slab).
+    search_blur : bool
+        Search the blur too (when ``estimate_blur`` could not tell it).
+    search : CaptureModel, optional
+    weights : (ndarray, ndarray), optional
+        Of ``single`` and ``multiple``; ``fit_weights`` of each (with ``variances``) by default.
+    variances : (ndarray or None, ndarray or None)
+        The separation's noise variance of ``single`` and ``multiple`` (``Separation.single_var``).
+    block : int
+        Compare block means of ``block`` x ``block`` px (``Objective``), for heavy-tailed noise.
+
+    Returns
+    -------
+    Estimate
+    """
+    objective = dict(weights=weights, variances=variances, block=block)
+    search = search or model
+    free_blur = search_blur or (fit_blur and getattr(model, "search_blur", False))
+    sigma_t, sigma_s, g, blur = _search(Objective(search, single, multiple, blur, **objective), start, free_blur,
+                                        scan=search_blur and free_blur)
+    if hasattr(model, "anchor") and model is not search:
+        model.anchor(sigma_t, g)
+    if progress:
+        progress(0.8, "refining at full resolution")
+    fine = Objective(model, single, multiple, blur, **objective)
+    theta = np.array([sigma_t, sigma_s, g, fine.weigh_by_model(sigma_t, g, sigma_s, blur), blur])
+    # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
+    if hasattr(model, "anchor") and getattr(model, "estimator", None) == "fit":
+        theta, jac, res = _anchored_gauss_newton(fine, theta, fit_blur)
+    else:
+        theta, jac, res = _gauss_newton(fine, theta, fit_blur, steps=0 if model is search else 3)
+    cov = np.full((5, 5), np.nan)
+    cov[:jac.shape[1], :jac.shape[1]] = residual_covariance(jac, res, fine.shapes)
+    noise = model_noise(fine, theta, jac)
+    if noise is not None:
+        cov[:jac.shape[1], :jac.shape[1]] += noise
+    return Estimate(*(float(v) for v in theta[:4]), relative_rms(res, fine), model.bounces, float(theta[4]), cov)
+
+
+def _search(coarse, start, search_blur, moves=3, scan=False):
+    """Trust-region steps over ``(log sigma_t, albedo, g[, blur])``, ``c`` optimal inside: ``(sigma_t, sigma_s, g, blur)``.
+
+    A model of reweighted paths (with ``anchor``) is re-anchored where it
+    ends until it ends ``near`` its anchor (at most ``moves`` times): the
+    reweighting's noise grows with the distance from the anchor. With
+    ``scan`` (a blur nothing has measured) the search starts from
+    ``_blur_scan``.
+    """
+    x = np.array([math.log(start.sigma_t), min(max(start.albedo, 1e-3), 1.0), float(np.clip(start.g, -0.9, 0.9)),
+                  coarse.blur])
+    anchored = hasattr(coarse.model, "anchor")
+    if scan:
+        if anchored:
+            coarse.model.anchor(math.exp(x[0]), x[2])
+        x[1], x[3] = _blur_scan(coarse, math.exp(x[0]), x[2])
+    for _ in range(moves if anchored else 1):
+        if anchored and not coarse.model.near(math.exp(x[0]), x[2]):
+            coarse.model.anchor(math.exp(x[0]), x[2])
+        x = _trust_region_search(coarse, x, search_blur)
+        if not anchored or coarse.model.near(math.exp(x[0]), x[2]):
+            break
+    return math.exp(x[0]), math.exp(x[0]) * float(x[1]), float(x[2]), float(x[3])
+
+
+def _blur_scan(objective, sigma_t, g, count=6):
+    """The ``(albedo, blur)`` to start a search from, over a grid of blurs up to the stripe width.
+
+    At zero blur the misfit's slope in the blur vanishes (blurring an edge
+    moves a pixel's mean at second order), so a search started there stays
+    there; and the blur trades against the albedo (both move light from
+    ``I1`` to ``IM``), so each blur of the grid gets its best albedo.
+    """
+    def misfit(albedo, blur):
+        return float(np.sum(objective.at(sigma_t, g, albedo * sigma_t, blur)[1] ** 2))
+
+    best = None
+    for blur in np.linspace(0.0, objective.model.patterns[0].width, count + 1)[:-1]:
+        found = optimize.minimize_scalar(misfit, bounds=(1e-3, 1.0), args=(blur,), method="bounded",
+                                         options={"xatol": 1e-3})
+        if best is None or found.fun < best[0]:
+            best = (found.fun, float(found.x), float(blur))
+    return best[1], best[2]
+
+
+def _trust_region_search(objective, x, fit_blur):
+    """``x = (log sigma_t, albedo, g, blur)`` minimising the objective's residual (``blur`` held unless ``fit_blur``).
+
+    Its tolerances are a search's (1e-4 of the misfit): the Gauss-Newton steps on the final model refine.
+    """
+    free = 4 if fit_blur else 3
+    top = max(objective.model.patterns[0].width, x[3] + 1e-6)
+
+    def theta(v):
+        sigma_t = math.exp(v[0])
+        return sigma_t, v[1] * sigma_t, v[2], v[3] if fit_blur else x[3]
+
+    def residual(v):
+        sigma_t, sigma_s, g, blur = theta(v)
+        return objective.at(sigma_t, g, sigma_s, blur)[1]
+
+    def exact(v):
+        """The slopes in ``v`` with ``c`` projected out (variable projection, Kaufman's form)."""
+        sigma_t, sigma_s, g, blur = theta(v)
+        c = objective.at(sigma_t, g, sigma_s, blur)[0]
+        jac = slope_jacobian(objective, np.array([sigma_t, sigma_s, g, c, blur]), True)[0]
+        scale = jac[:, 3]
+        jac = jac - np.outer(scale, scale @ jac) / max(float(scale @ scale), 1e-300)
+        cols = [sigma_t * jac[:, 0] + sigma_s * jac[:, 1], sigma_t * jac[:, 1], jac[:, 2], jac[:, 4]]
+        return np.stack(cols[:free], axis=1)
+
+    slopes = hasattr(objective.model, "pattern_slopes") and objective.model.estimator == "fit"
+    result = optimize.least_squares(residual, x[:free], jac=exact if slopes else "2-point",
+                                    bounds=([-np.inf, 1e-6, -G_BOUND, 0.0][:free], [np.inf, 1.0, G_BOUND, top][:free]),
+                                    diff_step=1e-4, x_scale=[0.01, 0.01, 0.01, 0.1][:free], xtol=1e-4, ftol=1e-4,
+                                    max_nfev=60)
+    return np.concatenate([result.x, x[free:]])
+
+
+def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
+    """Gauss-Newton steps from ``theta`` while they lower the misfit by ``rtol``.
+
+    Returns the parameters, the Jacobian at the last linearisation point and the residual.
+    """
+    jac, res = jacobian(objective, theta, fit_blur)
+    for _ in range(steps):
+        step = np.linalg.lstsq(jac, -res, rcond=None)[0]
+        trial = _bounded(theta + np.append(step, [0.0] * (5 - step.size)))
+        trial[3] = objective.at(trial[0], trial[2], trial[1], trial[4])[0]
+        trial_res = objective.theta_residual(trial)
+        if float(trial_res @ trial_res) >= (1.0 - rtol) * float(res @ res):
+            if float(trial_res @ trial_res) < float(res @ res):
+                theta, res = trial, trial_res
+            break
+        theta = trial
+        jac, res = jacobian(objective, theta, fit_blur)
+    return theta, jac, res
+
+
+def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(0.2, 0.1, 0.2)):
+    """Gauss-Newton on a model of reweighted paths, anchored anew at every step, from ``theta``.
+
+    A model reweighted away from its anchor is noisier the farther it is,
+    and a least-squares misfit, which holds the model's noise squared,
+    pulls the estimate back toward the anchor (for 1-px stripes at
+    ``g = 0`` it followed the anchor half-way: anchored at ``g`` 0.4 the
+    fit ended at 0.21). Here each step is taken at the anchor, with the
+    gradient ``(J_A^T r_B + J_B^T r_A) / 2`` of two independent halves of
+    the photons, whose noises multiply but do not square, so it has no
+    pull of its own. Its noise shows in ``(J_A^T r_B - J_B^T r_A) / 2``,
+    which has the same spread and no signal. Steps are scaled to move at
+    most ``reach`` in ``(log sigma_t, albedo, g)``; the search ends at
+    the anchor where every step is within ``tol`` of its parameter's
+    standard error plus its noise, or at the ``steps``-th anchor.
+
+    Returns the parameters (the last anchor), the Jacobian and the residual there (all the photons).
+    """
+    model, free = objective.model, 5 if fit_blur else 4
+    for count in range(1, steps + 1):
+        model.anchor(theta[0], theta[2])
+        halves = model.pattern_slopes(theta[0], theta[2], theta[4], halves=True)
+        (jac_a, res_a), (jac_b, res_b) = (slope_jacobian(objective, theta, fit_blur, h) for h in halves)
+        jac, res = (jac_a + jac_b) / 2, (res_a + res_b) / 2
+        normal = inverse_normal(jac)
+        step = -normal @ (jac_a.T @ res_b + jac_b.T @ res_a) / 2
+        noise = normal @ (jac_a.T @ res_b - jac_b.T @ res_a) / 2
+        spread = np.sqrt(np.diag(normal) * float(res @ res) / max(res.size - free, 1))
+        if count == steps or np.all(np.abs(step) <= tol * spread + np.abs(noise)):
+            return theta, jac, res
+        albedo = theta[1] / theta[0]
+        moves = np.array([step[0] / theta[0], (step[1] - albedo * step[0]) / theta[0], step[2]])
+        step *= min(1.0, *(r / max(abs(m), 1e-300) for r, m in zip(reach, moves)))
+        theta = _bounded(theta + np.append(step, [0.0] * (5 - free)))
+
+
+def _bounded(theta):
+    """Keep ``0 < sigma_s <= sigma_t``, ``|g| <= G_BOUND`` and ``blur >= 0``."""
+    theta = theta.copy()
+    theta[0] = max(theta[0], 1e-9)
+    theta[1] = min(max(theta[1], 1e-9), theta[0])
+    theta[2] = float(np.clip(theta[2], -G_BOUND, G_BOUND))
+    theta[4] = max(theta[4], 0.0)
+    return theta
+
+
+def landscape(single, multiple, model, estimate, n_g=9, n_s=21, weights=None, variances=(None, None), block=1):
+    """The misfit of Eq. (10), corrected, over ``g`` and ``sigma_s`` around ``estimate`` (``sigma_t``, blur held).
+
+    Returns ``(g, sigma_s, misfit)`` with ``misfit`` of shape ``(n_g, n_s)``, each value the weighted misfit
+    at the best scale ``c``, relative to its minimum on the grid.
+    """
+    objective = Objective(model, single, multiple, estimate.blur, weights, variances, block)
+    g = np.clip(estimate.g + np.linspace(-0.15, 0.15, n_g), -G_BOUND, G_BOUND)
+    sigma_s = np.linspace(0.7, min(1.3, estimate.sigma_t / estimate.sigma_s), n_s) * estimate.sigma_s
+    misfit = np.array([[float(np.sum(objective.at(estimate.sigma_t, gi, si, estimate.blur)[1] ** 2)) for si in sigma_s]
+                       for gi in g])
+    return g, sigma_s, misfit / misfit.min()

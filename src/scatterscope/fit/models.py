@@ -1,0 +1,162 @@
+"""Forward models of a capture: every pattern image, bounce by bounce, and their separation."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from ..separate import separate
+from ..transport import render_bounces, render_patterns
+from ..transport.paths import trace_paths
+from ..transport.slab import render_slab
+
+
+class CaptureModel:
+    """The forward model of a capture: per-pattern bounce images at ``sigma_s = 1``, and their separation.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    patterns : list of Pattern
+        What each image lit, as the separation estimator assumes it.
+    estimator : str
+        The separation estimator the measured images went through.
+    bounces : int
+        Bounce images rendered per pattern.
+    supersample, n_angles
+        Solver resolution.
+    """
+
+    def __init__(self, geometry, patterns, estimator, bounces, supersample=2, n_angles=64):
+        self.geometry, self.patterns, self.estimator = geometry, list(patterns), estimator
+        self.bounces, self.supersample, self.n_angles = int(bounces), supersample, n_angles
+        self._cache = {}
+        self.renders = 0
+
+    def unit_images(self, sigma_t, g, pattern=None):
+        """Bounce images ``I_k / sigma_s^k`` (K, rows, cols) under ``pattern`` (all rays lit by default)."""
+        b = render_bounces(sigma_t, self.geometry, g=g, bounces=self.bounces, pattern=pattern,
+                           supersample=self.supersample, n_angles=self.n_angles)
+        self.renders += 1
+        return self.geometry.embed(b.unit_images)
+
+    def pattern_images(self, sigma_t, g, blur):
+        """``(N, K, rows, cols)``: every pattern's unit bounce images, projected with ``blur`` (cached)."""
+        key = (float(sigma_t), float(g), float(blur))
+        if key not in self._cache:
+            if len(self._cache) > 12:
+                self._cache.clear()
+            self._cache[key] = self.geometry.embed(render_patterns(
+                sigma_t, self.geometry, [replace(p, blur=max(blur, 0.0)) for p in self.patterns], g=g,
+                bounces=self.bounces, supersample=self.supersample, n_angles=self.n_angles))
+            self.renders += 1
+        return self._cache[key]
+
+    def separated(self, sigma_t, g, sigma_s, blur=0.0):
+        """The modelled ``(I1, IM)`` of the separation, per unit scale ``c``."""
+        weights = float(sigma_s) ** np.arange(1, self.bounces + 1)
+        images = weighted_sum(self.pattern_images(sigma_t, g, blur), weights)
+        sep = separate((im[..., None] for im in images), self.patterns, self.geometry, estimator=self.estimator)
+        return sep.single[..., 0].astype(float), sep.multiple[..., 0].astype(float)
+
+
+class SlabCaptureModel(CaptureModel):
+    """``CaptureModel`` for the finite-height slab (``transport.slab``), its images reweighted from kept paths.
+
+    ``anchor(sigma_t, g)`` traces the photons once (``transport.paths``);
+    every pattern image at any ``(sigma_t, g, blur)`` is then those paths
+    reweighted, exactly smooth in all three, so the fit can take small
+    difference steps and the optimiser sees no Monte Carlo jumps. Images
+    asked before an anchor is set anchor there. ``unit_images`` without an
+    anchor traces afresh each time, with the same seed (common random
+    numbers), for searches too wide to reweight (the naive fit's ``g``).
+    Orders beyond ``TAIL[0]`` are traced with ``TAIL[1]`` of the photons
+    (``render_slab``'s ``tail``).
+    """
+
+    difference_step = 1e-3
+    # the search fits the blur with the rest (its exact slope is cheap); the final steps refine it, since
+    # on the search's few photons it came out 0.045-0.05 px for sharp stripes and biased the albedo by -0.014
+    search_blur = True
+    TAIL = (6, 0.125)
+
+    def __init__(self, geometry, patterns, estimator, bounces, slab, photons=1_000_000, seed=0):
+        super().__init__(geometry, patterns, estimator, bounces)
+        self.slab, self.photons, self.seed = slab, int(photons), int(seed)
+        self.paths = None
+
+    def anchor(self, sigma_t, g):
+        """Trace the photons at ``(sigma_t, g)`` (1/px); later images are reweighted from them."""
+        self.paths = trace_paths(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, photons=self.photons,
+                                 seed=self.seed, tail=self.TAIL)
+        self.renders += 1
+        self._cache.clear()
+
+    def near(self, sigma_t, g, tol=0.05):
+        """Whether the paths are anchored within ``tol`` of ``(sigma_t, g)`` (relative in ``sigma_t``).
+
+        At 0.05 in ``g`` the reweighted tallies keep 83-94 % of their effective photons (orders 2-6,
+        milk-a; 0.05 in ``log sigma_t`` keeps 99 %): the noise grows by at most 10 %.
+        """
+        return (self.paths is not None and abs(math.log(sigma_t / self.paths.sigma_t)) < tol
+                and abs(g - self.paths.g) < tol)
+
+    def _lit_patterns(self, blur):
+        return [replace(p, blur=max(blur, 0.0)) for p in self.patterns] + [None]
+
+    def _images(self, sigma_t, g, blur, per_batch=False, slopes=False, halves=False):
+        """Every pattern's and, last, the full illumination's unit bounce images, camera frame (``SlabPaths.unit_images``)."""
+        if self.paths is None:
+            self.anchor(sigma_t, g)
+        return self.geometry.embed(self.paths.unit_images(sigma_t, g, self._lit_patterns(blur), per_batch, slopes,
+                                                          halves))
+
+    def unit_images(self, sigma_t, g, pattern=None):
+        if pattern is not None:
+            raise ValueError("the slab model renders one pattern only through pattern_images")
+        if self.paths is not None:
+            return self._images(sigma_t, g, 0.0)[-1]
+        self.renders += 1
+        b = render_slab(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, photons=self.photons,
+                        seed=self.seed, tail=self.TAIL)
+        return self.geometry.embed(b.unit_images)
+
+    def pattern_images(self, sigma_t, g, blur):
+        key = (float(sigma_t), float(g), float(blur))
+        if key not in self._cache:
+            if len(self._cache) > 12:
+                self._cache.clear()
+            self._cache[key] = self._images(sigma_t, g, blur)[:-1]
+        return self._cache[key]
+
+    def pattern_slopes(self, sigma_t, g, blur, halves=False):
+        """``(4, N, K, rows, cols)``: ``pattern_images`` and their derivatives in ``sigma_t``, ``g`` and ``blur``;
+        ``(2, 4, N, K, rows, cols)`` with ``halves``: the same from each half of the photons, independent."""
+        return self._images(sigma_t, g, blur, slopes=True, halves=halves)[..., :-1, :, :, :]
+
+    def batch_pattern_images(self, sigma_t, g, blur):
+        """``(B, N, K, rows, cols)``: the pattern images of each Monte Carlo batch (the same paths as ``pattern_images``)."""
+        return self._images(sigma_t, g, blur, per_batch=True)[:, :-1]
+
+
+def weighted_sum(images, weights):
+    """``sum_k weights[k] images[:, k]`` of ``(N, K, rows, cols)`` images (moving no axis, and no BLAS:
+    its threads would spin against the compiled kernels)."""
+    return np.einsum("k,nk...->n...", weights, images)
+
+
+def separated_components(model, sigma_t, g, blur=0.0):
+    """Each bounce's share of the modelled separation, per unit scale ``c`` at ``sigma_s = 1``.
+
+    Returns ``(S, M)``, each ``(K, rows, cols)``: bounce ``k`` alone
+    separated. The ``fit`` and harmonic estimators are linear in the images,
+    so ``model.separated(sigma_t, g, sigma_s, blur)`` is ``sum_k sigma_s^k
+    (S_k, M_k)`` (Sec. 5.3, through the separation); for ``minmax`` it is an
+    approximation. ``S_k + M_k`` is bounce ``k`` under full illumination.
+    """
+    images = model.pattern_images(sigma_t, g, blur)
+    # every estimator separates each channel alone: the bounces go through as channels of one separation
+    sep = separate(iter(np.moveaxis(images, 1, -1)), model.patterns, model.geometry, estimator=model.estimator)
+    return np.moveaxis(sep.single, -1, 0).astype(float), np.moveaxis(sep.multiple, -1, 0).astype(float)

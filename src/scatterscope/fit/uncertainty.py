@@ -1,0 +1,194 @@
+"""The estimate and its intervals: the covariance of the residuals (spatial, HAC), the model's own noise."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..separate import separate
+from .models import weighted_sum
+from .objective import weighted_residual
+
+Z95 = 1.959963984540054
+PARAMS = ("sigma_t", "sigma_s", "g", "c", "blur")
+G_BOUND = 0.95  # |g| of every fit: beyond it the HG lobe is narrower than the models' angular resolution
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Medium parameters fitted to one channel (coefficients 1/px).
+
+    ``cov`` is the covariance of ``(sigma_t, sigma_s, g, c, blur)`` (NaN
+    where not estimated; ``blur`` is the projector's, px along the entry).
+    ``fit_corrected`` makes it the sandwich covariance of the spatially
+    correlated residuals (``spatial_covariance``) plus, for a Monte Carlo
+    model, its own noise (``model_noise``).
+    """
+
+    sigma_t: float
+    sigma_s: float
+    g: float
+    c: float
+    residual: float
+    bounces: int
+    blur: float = 0.0
+    cov: np.ndarray = field(default_factory=lambda: np.full((5, 5), np.nan))
+
+    @property
+    def albedo(self):
+        return self.sigma_s / self.sigma_t
+
+    @property
+    def sigma_a(self):
+        return self.sigma_t - self.sigma_s
+
+    def bounds(self, name):
+        """The physical range of a parameter (``sigma_s`` and ``sigma_a`` within ``[0, sigma_t]``)."""
+        if name == "g":
+            return (-G_BOUND, G_BOUND)
+        if name == "albedo":
+            return (0.0, 1.0)
+        return (0.0, self.sigma_t if name in ("sigma_s", "sigma_a") else math.inf)
+
+    def at_bound(self, name, tol=1e-3):
+        """Whether the estimate of ``name`` lies on (within ``tol``, relative to its range or value) a bound."""
+        lo, hi = self.bounds(name)
+        value = getattr(self, name)
+        span = hi - lo if math.isfinite(hi) else max(abs(value), 1e-300)
+        return bool(value - lo <= tol * span or hi - value <= tol * span)
+
+    def interval(self, name):
+        """95 % interval of a parameter of ``PARAMS``, ``sigma_a`` or ``albedo`` (delta method), within its ``bounds``.
+
+        An estimate on a bound (``at_bound``) gets the one-sided part inside the range: the delta method's
+        symmetric interval would cross the bound.
+        """
+        lo, hi = self._symmetric(name)
+        bottom, top = self.bounds(name)
+        return (max(lo, bottom), min(hi, top))
+
+    def _symmetric(self, name):
+        grad = np.zeros(5)
+        if name in PARAMS:
+            grad[PARAMS.index(name)] = 1.0
+        elif name == "sigma_a":
+            grad[:2] = 1.0, -1.0
+        else:
+            grad[:2] = -self.sigma_s / self.sigma_t**2, 1.0 / self.sigma_t
+        used = grad != 0.0  # a parameter not estimated (NaN in cov) must not spoil the others
+        half = Z95 * math.sqrt(max(float(grad[used] @ self.cov[np.ix_(used, used)] @ grad[used]), 0.0))
+        value = getattr(self, name)
+        return (value - half, value + half)
+
+
+def inverse_normal(jac):
+    """``(J^T J)^-1`` (a pseudo-inverse), its columns equilibrated first.
+
+    The scale ``c`` of an integer capture is millions of DN while the
+    other columns are of order one: ``J^T J`` then spans twelve or more
+    decades, and a pseudo-inverse of it as it stands cuts the directions
+    that matter (it took the albedo's interval of a 16-bit capture to a
+    fifth of the estimates' scatter). Scaled to unit columns it does not.
+    """
+    jac = np.asarray(jac)
+    norms = np.linalg.norm(jac, axis=0)
+    scale = np.divide(1.0, norms, out=np.zeros_like(norms), where=norms > 0)
+    scaled = jac * scale
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return scale[:, None] * np.linalg.pinv(scaled.T @ scaled) * scale[None, :]
+
+
+def iid_covariance(jac, res, n_params):
+    """``s^2 (J^T J)^-1`` with ``s^2`` the residual variance per degree of freedom."""
+    dof = max(res.size - n_params, 1)
+    return inverse_normal(jac) * float(res @ res) / dof
+
+
+def newey_west_lag(n):
+    """Newey & West's (1994) bandwidth for ``n`` correlated samples along one axis: ``floor(4 (n/100)^(2/9))``."""
+    return int(4.0 * (n / 100.0) ** (2.0 / 9.0))
+
+
+def spatial_covariance(jac, res, shapes):
+    """The sandwich covariance ``B M B`` of a least-squares fit whose residuals are correlated in space.
+
+    ``B = (J^T J)^-1``; ``M`` sums the scores ``J_i r_i`` of every pair of
+    cells within ``L`` cells of each other on the same image, weighted by
+    the product of Bartlett kernels ``(1 - |dy|/(L+1)) (1 - |dx|/(L+1))``
+    (positive semi-definite; a spatial HAC estimator, Conley 1999), with
+    ``L = newey_west_lag`` of the grid's side. ``jac`` and ``res`` hold the
+    images one after another, each raveled on its grid of ``shapes``; images
+    on one grid (``I1`` and ``IM``, separated from the same samples, their
+    errors correlated at each pixel) have their scores summed cell by cell,
+    so the pairs between them count as well. With
+    independent residuals it is ``s^2 (J^T J)^-1`` in expectation; with
+    residuals correlated over a few cells (model error has structure) it
+    widens the intervals by what that correlation costs, where
+    ``iid_covariance`` would count every cell as independent.
+    """
+    jac = np.asarray(jac)
+    p = jac.shape[1]
+    grids, start = {}, 0
+    for shape in shapes:
+        n = int(np.prod(shape))
+        scores = (jac[start:start + n] * res[start:start + n, None]).reshape(tuple(shape) + (p,))
+        grids[tuple(shape)] = grids.get(tuple(shape), 0.0) + scores
+        start += n
+    meat = np.zeros((p, p))
+    for shape, scores in grids.items():
+        lag_y, lag_x = (newey_west_lag(side) for side in shape)
+        for dy in range(-lag_y, lag_y + 1):
+            for dx in range(-lag_x, lag_x + 1):
+                weight = (1.0 - abs(dy) / (lag_y + 1)) * (1.0 - abs(dx) / (lag_x + 1))
+                a = scores[max(dy, 0):shape[0] + min(dy, 0), max(dx, 0):shape[1] + min(dx, 0)]
+                b = scores[max(-dy, 0):shape[0] + min(-dy, 0), max(-dx, 0):shape[1] + min(-dx, 0)]
+                meat += weight * np.einsum("yxp,yxq->pq", a, b)
+    used = np.count_nonzero(np.any(jac != 0.0, axis=1))
+    bread = inverse_normal(jac)
+    return bread @ meat @ bread * used / max(used - p, 1)
+
+
+def residual_covariance(jac, res, shapes):
+    """``spatial_covariance``, never below ``iid_covariance`` (independent residuals) in any direction.
+
+    ``iid + E`` with ``E`` the positive part of ``spatial - iid`` bounds both
+    from above: a HAC estimate from a few hundred cells can come out below
+    the independent one by chance (or by residuals anticorrelated between
+    neighbours), and an interval narrower than independent noise allows
+    would claim more than the data hold.
+    """
+    iid = iid_covariance(jac, res, jac.shape[1])
+    values, vectors = np.linalg.eigh(spatial_covariance(jac, res, shapes) - iid)
+    return iid + (vectors * np.maximum(values, 0.0)) @ vectors.T
+
+
+def model_noise(objective, theta, jac):
+    """Covariance of the parameters from the model's own Monte Carlo noise, or ``None`` for a deterministic model.
+
+    A jackknife over the model's independent batches: each batch left out
+    in turn gives another model, whose Gauss-Newton step from ``theta``
+    (the Jacobian held) says where that model would have put the estimate;
+    the spread of those steps, times ``(B - 1) / B``, is the variance. It
+    keeps the noise's correlations between pixels and orders, which the
+    residual's scatter misses.
+    """
+    model = objective.model
+    if not hasattr(model, "batch_pattern_images"):
+        return None
+    sigma_t, sigma_s, g, c, blur = theta
+    batches = model.batch_pattern_images(sigma_t, g, blur)
+    total, n = batches.sum(axis=0, dtype=np.float64), len(batches)
+    weights = float(sigma_s) ** np.arange(1, batches.shape[2] + 1)
+    steps = []
+    for b in range(n):
+        images = weighted_sum((total - batches[b]) / (n - 1), weights)
+        sep = separate((im[..., None] for im in images), model.patterns, model.geometry, estimator=model.estimator)
+        res = weighted_residual(objective.reduce((sep.single[..., 0], sep.multiple[..., 0])), objective.data, objective.weights, c)
+        steps.append(np.linalg.lstsq(jac, -res, rcond=None)[0])
+    steps = np.array(steps)
+    spread = steps - steps.mean(axis=0)
+    return (n - 1) / n * spread.T @ spread
