@@ -1,6 +1,7 @@
 """Figures and the HTML report: they write valid files, and they plot the result's own data."""
 
 import json
+from html import escape
 
 import imageio.v3 as iio
 import numpy as np
@@ -22,7 +23,7 @@ def test_analyze_writes_a_self_contained_report(analysis):
     html = (analysis / "report.html").read_text()
     assert html.count("data:image/png;base64,") == 5 and "http://" not in html and "https://" not in html
     record = json.loads((analysis / "result.json").read_text())
-    assert f"<p>Intervals: {record['interval_method']}.</p>" in html and "jackknife" in record["interval_method"]
+    assert f"<p>Intervals: {escape(record['interval_method'])}.</p>" in html and "jackknife" in record["interval_method"]
     for stem in ("separation", "attenuation", "bounce_profiles", "lightfields", "landscape"):
         png = iio.imread(analysis / "figures" / f"{stem}.png")
         assert png.ndim == 3 and min(png.shape[:2]) > 300

@@ -289,7 +289,8 @@ def _smoothed(variance, mask):
 
     good = np.where(mask, 0.0, np.nan_to_num(variance, posinf=0.0))
     share = uniform_filter((~mask).astype(float), size=(3, 3, 1), mode="nearest")
-    mean = uniform_filter(good, size=(3, 3, 1), mode="nearest") / np.maximum(share, 1e-12)
+    # at least 0: the filter's running sums leave -1e-19 where the variance is 0, and a weight of 1 / (tiny + negative)
+    mean = np.maximum(uniform_filter(good, size=(3, 3, 1), mode="nearest"), 0.0) / np.maximum(share, 1e-12)
     return np.where(mask, np.nan, mean).astype(np.float32)
 
 

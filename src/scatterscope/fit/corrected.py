@@ -19,9 +19,10 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     A trust-region search (SciPy's ``least_squares``, "trf") over ``(log sigma_t, albedo, g)`` (``c``
     optimal inside, the projector blur held at ``blur``) on the cheaper
     ``search`` model (``_search``), then on the full model Gauss-Newton steps of all five
-    parameters ``(sigma_t, sigma_s, g, c, blur)``, whose Jacobian also gives
-    the intervals: the residual's scatter, plus, for a Monte Carlo model, its
-    own noise (``model_noise``).
+    parameters ``(sigma_t, sigma_s, g, c, blur)`` (a model of reweighted
+    paths anchored anew at each, ``_anchored_gauss_newton``), whose Jacobian
+    also gives the intervals: the residual's scatter, plus, for a Monte
+    Carlo model, its own noise (``model_noise``).
 
     Parameters
     ----------
@@ -61,10 +62,9 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
         progress(0.8, "refining at full resolution")
     fine = Objective(model, single, multiple, blur, **objective)
     theta = np.array([sigma_t, sigma_s, g, fine.weigh_by_model(sigma_t, g, sigma_s, blur), blur])
-    # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
-    if hasattr(model, "anchor") and getattr(model, "estimator", None) == "fit":
+    if model is not search and hasattr(model, "anchor") and model.estimator == "fit":
         theta, jac, res = _anchored_gauss_newton(fine, theta, fit_blur)
-    else:
+    else:  # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
         theta, jac, res = _gauss_newton(fine, theta, fit_blur, steps=0 if model is search else 3)
     cov = np.full((5, 5), np.nan)
     cov[:jac.shape[1], :jac.shape[1]] = residual_covariance(jac, res, fine.shapes)
