@@ -142,7 +142,7 @@ def test_the_final_fit_is_not_pulled_toward_its_anchor():
     (low, noise_low, error_low), (high, noise_high, error_high) = (fit(start, corrected._anchored_gauss_newton)
                                                                    for start in (-0.2, 0.2))
     bound = 2.5 * np.hypot(noise_low, noise_high)
-    assert abs(high - low) < bound, (low, high, bound)  # measured 0.047 against 0.087
+    assert abs(high - low) < bound, (low, high, bound)  # measured 0.037 against 0.081
     assert abs(low) < 3 * error_low and abs(high) < 3 * error_high, (low, high, error_low, error_high)
     plain = [fit(start, lambda o, t, free: corrected._gauss_newton(o, t, free, steps=3))[0] for start in (-0.2, 0.2)]
     assert abs(plain[1] - plain[0]) > bound, plain

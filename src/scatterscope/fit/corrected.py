@@ -185,11 +185,13 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(
     the photons, whose noises multiply but do not square, so it has no
     pull of its own. Its noise shows in ``(J_A^T r_B - J_B^T r_A) / 2``,
     which has the same spread and no signal. Steps are scaled to move at
-    most ``reach`` in ``(log sigma_t, albedo, g)``; the search ends at
-    the anchor where every step is within ``tol`` of its parameter's
-    standard error plus its noise, or at the ``steps``-th anchor.
+    most ``reach`` in ``(log sigma_t, albedo, g)``. The search ends with
+    a step taken from the last anchor without tracing again, once every
+    step is within ``tol`` of its parameter's standard error plus its noise
+    (a step that short, made from a gradient with no pull, needs no trace
+    of its own), or at the ``steps``-th anchor.
 
-    Returns the parameters (the last anchor), the Jacobian and the residual there (all the photons).
+    Returns the parameters, and the Jacobian and the residual (all the photons) at the last anchor.
     """
     model, free = objective.model, 5 if fit_blur else 4
     for count in range(1, steps + 1):
@@ -201,12 +203,13 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(
         step = -normal @ (jac_a.T @ res_b + jac_b.T @ res_a) / 2
         noise = normal @ (jac_a.T @ res_b - jac_b.T @ res_a) / 2
         spread = np.sqrt(np.diag(normal) * float(res @ res) / max(res.size - free, 1))
-        if count == steps or np.all(np.abs(step) <= tol * spread + np.abs(noise)):
-            return theta, jac, res
+        last = count == steps or np.all(np.abs(step) <= tol * spread + np.abs(noise))
         albedo = theta[1] / theta[0]
         moves = np.array([step[0] / theta[0], (step[1] - albedo * step[0]) / theta[0], step[2]])
         step *= min(1.0, *(r / max(abs(m), 1e-300) for r, m in zip(reach, moves)))
         theta = _bounded(theta + np.append(step, [0.0] * (5 - free)))
+        if last:
+            return theta, jac, res
 
 
 def _bounded(theta):

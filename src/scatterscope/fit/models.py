@@ -88,7 +88,10 @@ class SlabCaptureModel(CaptureModel):
         self.paths = None
 
     def anchor(self, sigma_t, g):
-        """Trace the photons at ``(sigma_t, g)`` (1/px); later images are reweighted from them."""
+        """Trace the photons at ``(sigma_t, g)`` (1/px); later images are reweighted from them. Where the
+        paths are anchored already they are kept: the same seed would trace the same ones."""
+        if self.paths is not None and (self.paths.sigma_t, self.paths.g) == (float(sigma_t), float(g)):
+            return
         self.paths = trace_paths(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, photons=self.photons,
                                  seed=self.seed, tail=self.TAIL)
         self.renders += 1
