@@ -195,7 +195,10 @@ def test_intervals_hold_the_truth_as_often_as_they_claim(tmp_path):
     rows = []
     for seed in seeds:
         cap = read_capture(simulate(tmp_path, f"cap{seed}", "--seed", str(seed), "--size", "32x24"))
-        rows.append(analyze(cap).channels[0].estimate)
+        result = analyze(cap)
+        rows.append(result.channels[0].estimate)
+    assert len(repr(result)) < 200 and repr(result).startswith("Result(plane model, fit separation: sigma_t=")
+    assert f"albedo={rows[-1].albedo:.4f}" in repr(result) and len(repr(result.channels[0])) < 300
     truth = {"sigma_t": 0.25, "albedo": 0.8, "g": 0.3}  # 1/px
     for name, value in truth.items():
         inside = sum(lo <= value <= hi for lo, hi in (e.interval(name) for e in rows))

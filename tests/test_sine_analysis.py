@@ -51,7 +51,7 @@ def test_the_fit_is_unbiased_where_the_harmonic_magnitude_is_not():
     assert float(magnitude.mean()) == pytest.approx(2 * sigma * math.sqrt(math.pi / n) / a, rel=0.02)
 
 
-@pytest.mark.parametrize("n", [3, 8])  # the fewest phases and many; 4 is milk-sine's (test_mitsuba_analysis)
+@pytest.mark.parametrize("n", [3, 4, 8])  # the fewest phases, milk-sine's 4 and many
 def test_analyze_recovers_a_sine_slab_capture(tmp_path, n):
     cap, out = tmp_path / "cap", tmp_path / "an"
     assert main(["simulate", "--model", "slab", "--height", "4", "--sheet", "1.5,2.5", "--sigma-t", "0.45",

@@ -83,6 +83,9 @@ class ChannelResult:
         e = self.estimate
         return e.c * self.bounces.geometry.embed(self.bounces.images(e.sigma_s))
 
+    def __repr__(self):
+        return f"ChannelResult(estimate={self.estimate!r}, diagnostics={len(self.diagnostics)})"
+
 
 @dataclass(frozen=True, eq=False)
 class Result:
@@ -107,6 +110,12 @@ class Result:
     estimator: str
     seconds: dict
     model: str = "plane"
+
+    def __repr__(self):
+        def channel(e):
+            return (f"sigma_t={e.sigma_t / self.px_per_unit:.4g} {self.unit}, albedo={e.albedo:.4f}, g={e.g:.4f}")
+        return (f"Result({self.model} model, {self.estimator} separation: "
+                + "; ".join(channel(ch.estimate) for ch in self.channels) + ")")
 
 
 # the corrected fit compares means over blocks of this many px a side (fit.objective.Objective): a render's or a

@@ -37,6 +37,10 @@ class Estimate:
     blur: float = 0.0
     cov: np.ndarray = field(default_factory=lambda: np.full((5, 5), np.nan))
 
+    def __repr__(self):
+        return (f"Estimate(sigma_t={self.sigma_t:.5g}/px, albedo={self.albedo:.4f}, g={self.g:.4f}, c={self.c:.5g}, "
+                f"blur={self.blur:.3g} px, residual={self.residual:.3g})")
+
     @property
     def albedo(self):
         return self.sigma_s / self.sigma_t
