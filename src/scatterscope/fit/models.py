@@ -48,11 +48,14 @@ class CaptureModel:
         if key not in self._cache:
             if len(self._cache) > 12:
                 self._cache.clear()
-            self._cache[key] = self.geometry.embed(render_patterns(
-                sigma_t, self.geometry, [replace(p, blur=max(blur, 0.0)) for p in self.patterns], g=g,
-                bounces=self.bounces, supersample=self.supersample, n_angles=self.n_angles))
-            self.renders += 1
+            self._cache[key] = self._render_patterns(sigma_t, g, blur)
         return self._cache[key]
+
+    def _render_patterns(self, sigma_t, g, blur):
+        self.renders += 1
+        return self.geometry.embed(render_patterns(
+            sigma_t, self.geometry, [replace(p, blur=max(blur, 0.0)) for p in self.patterns], g=g,
+            bounces=self.bounces, supersample=self.supersample, n_angles=self.n_angles))
 
     def separated(self, sigma_t, g, sigma_s, blur=0.0):
         """The modelled ``(I1, IM)`` of the separation, per unit scale ``c``."""
@@ -126,13 +129,8 @@ class SlabCaptureModel(CaptureModel):
                         seed=self.seed, tail=self.TAIL)
         return self.geometry.embed(b.unit_images)
 
-    def pattern_images(self, sigma_t, g, blur):
-        key = (float(sigma_t), float(g), float(blur))
-        if key not in self._cache:
-            if len(self._cache) > 12:
-                self._cache.clear()
-            self._cache[key] = self._images(sigma_t, g, blur)[:-1]
-        return self._cache[key]
+    def _render_patterns(self, sigma_t, g, blur):
+        return self._images(sigma_t, g, blur)[:-1]
 
     def pattern_slopes(self, sigma_t, g, blur, halves=False):
         """``(4, N, K, rows, cols)``: ``pattern_images`` and their derivatives in ``sigma_t``, ``g`` and ``blur``;
