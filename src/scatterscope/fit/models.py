@@ -59,9 +59,13 @@ class CaptureModel:
 
     def separated(self, sigma_t, g, sigma_s, blur=0.0):
         """The modelled ``(I1, IM)`` of the separation, per unit scale ``c``."""
-        weights = float(sigma_s) ** np.arange(1, self.bounces + 1)
-        images = weighted_sum(self.pattern_images(sigma_t, g, blur), weights)
-        sep = separate((im[..., None] for im in images), self.patterns, self.geometry, estimator=self.estimator)
+        return self.separate_bounces(self.pattern_images(sigma_t, g, blur), sigma_s)
+
+    def separate_bounces(self, images, sigma_s):
+        """``(I1, IM)`` of ``(N, K, rows, cols)`` unit bounce images, the bounces weighted by ``sigma_s^k``."""
+        weights = float(sigma_s) ** np.arange(1, images.shape[1] + 1)
+        sep = separate((im[..., None] for im in weighted_sum(images, weights)), self.patterns, self.geometry,
+                       estimator=self.estimator)
         return sep.single[..., 0].astype(float), sep.multiple[..., 0].astype(float)
 
 

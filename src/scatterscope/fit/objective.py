@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..separate import separate
-from .models import weighted_sum
-
 MODEL_ERROR = 0.02  # the forward model's relative error budget (docs/model.md measures 0.4-2.4 % for the slab)
 
 
@@ -108,12 +105,8 @@ class Objective:
         deterministic model or a separation that is not linear (their mean is then not ``modelled``)."""
         if not hasattr(self.model, "batch_pattern_images") or self.model.estimator != "fit":
             return None
-        weights = float(sigma_s) ** np.arange(1, self.model.bounces + 1)
-        parts = []
-        for batch in self.model.batch_pattern_images(sigma_t, g, blur):
-            sep = separate((im[..., None] for im in weighted_sum(batch, weights)), self.model.patterns,
-                           self.model.geometry, estimator=self.model.estimator)
-            parts.append(self.reduce((sep.single[..., 0].astype(float), sep.multiple[..., 0].astype(float))))
+        parts = [self.reduce(self.model.separate_bounces(batch, sigma_s))
+                 for batch in self.model.batch_pattern_images(sigma_t, g, blur)]
         return [np.stack(part) for part in zip(*parts)]
 
     @property

@@ -8,8 +8,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..separate import separate
-from .models import weighted_sum
 from .objective import weighted_residual
 
 Z95 = 1.959963984540054
@@ -186,12 +184,10 @@ def model_noise(objective, theta, jac):
     sigma_t, sigma_s, g, c, blur = theta
     batches = model.batch_pattern_images(sigma_t, g, blur)
     total, n = batches.sum(axis=0, dtype=np.float64), len(batches)
-    weights = float(sigma_s) ** np.arange(1, batches.shape[2] + 1)
     steps = []
     for b in range(n):
-        images = weighted_sum((total - batches[b]) / (n - 1), weights)
-        sep = separate((im[..., None] for im in images), model.patterns, model.geometry, estimator=model.estimator)
-        res = weighted_residual(objective.reduce((sep.single[..., 0], sep.multiple[..., 0])), objective.data, objective.weights, c)
+        left_out = objective.reduce(model.separate_bounces((total - batches[b]) / (n - 1), sigma_s))
+        res = weighted_residual(left_out, objective.data, objective.weights, c)
         steps.append(np.linalg.lstsq(jac, -res, rcond=None)[0])
     steps = np.array(steps)
     spread = steps - steps.mean(axis=0)
