@@ -77,3 +77,34 @@ def test_bad_g_is_refused(bad):
 def test_unknown_variant_is_refused():
     with pytest.raises(ValueError, match="variant"):
         PlanePhase(0.1, "sphere")
+
+
+@pytest.mark.parametrize("g", [-0.7, 0.0, 0.3, 0.9])
+def test_compiled_hg_kernels_match_numpy(g):
+    from scatterscope.phase import hg, hg_ratio, hg_score
+
+    mu = np.linspace(-1.0, 1.0, 41)
+    assert [hg(m, g) for m in mu] == pytest.approx(henyey_greenstein(mu, g), rel=1e-13)
+    assert [hg_ratio(m, g, 0.5) for m in mu] == pytest.approx(henyey_greenstein(mu, g) / henyey_greenstein(mu, 0.5), rel=1e-12)
+    h = 1e-6
+    numeric = (np.log(henyey_greenstein(mu, g + h)) - np.log(henyey_greenstein(mu, g - h))) / (2 * h)
+    assert [hg_score(m, g) for m in mu] == pytest.approx(numeric, rel=1e-6, abs=1e-6)
+
+
+@pytest.mark.parametrize("g", [-0.6, 0.0, 0.8])
+def test_hg_sampling_follows_the_hg_cdf(g):
+    """The drawn cosines against the HG's CDF (2 pi times its integral from -1): Kolmogorov-Smirnov at 4e5 draws."""
+    from scipy import stats
+
+    from scatterscope.phase import sample_hg
+
+    xi = np.random.default_rng(3).random(400_000)
+    mu = np.array([sample_hg(g, x) for x in xi])
+
+    def cdf(m):
+        if abs(g) < 1e-6:
+            return (m + 1.0) / 2.0
+        return (1 - g * g) / (2 * g) * (1 / np.sqrt(1 + g * g - 2 * g * m) - 1 / (1 + g))
+
+    assert stats.kstest(mu, cdf).pvalue > 1e-3
+    assert mu.mean() == pytest.approx(g, abs=4e-3)  # the mean cosine; its sd is below 1.6e-3 here

@@ -116,7 +116,7 @@ def test_a_thinner_tail_changes_only_the_noise():
 
 
 def test_fresnel_reflectance():
-    from scatterscope.transport.slab import _fresnel
+    from scatterscope.transport.kernels import fresnel as _fresnel
     assert _fresnel(1.0, 1.5) == pytest.approx(0.04)  # ((n - 1) / (n + 1))^2 at normal incidence
     assert _fresnel(0.3, 1.0) == pytest.approx(0.0, abs=1e-15)
     critical = math.sqrt(1 - 1 / 1.33**2)  # cosine of the critical angle

@@ -6,9 +6,10 @@ from .analysis import Result, analyze
 from .batch import BatchError, batch  # the function; its module stays importable as scatterscope.batch
 from .capture import Capture, CaptureError, read_capture
 from .fit import AnalysisError
-from .geometry import Geometry, Pattern
+from .geometry import Geometry
 from .limits import LimitError
 from .medium import Medium
+from .patterns import Pattern
 from .phase import PlanePhase, flatland_hg, henyey_greenstein, inplane_share
 from .separate import Separation, separate
 from .simulate import Rig, simulate

@@ -11,63 +11,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special
 
-__all__ = ["Geometry", "Pattern"]
-
-
-@dataclass(frozen=True)
-class Pattern:
-    """Which entry rays a projector image lights.
-
-    Ray ``u`` (distance along the entry segment from ``entry[0]``, px) gets
-    irradiance ``(u - shift) mod 2w < w`` for ``"stripes"`` and
-    ``0.5 (1 + cos(2 pi (u - shift) / 2w))`` for ``"sine"``. A defocused
-    projector convolves this with a Gaussian of standard deviation ``blur``
-    (px along the entry); the sum over a period of shifts stays exact.
-    """
-
-    width: float
-    shift: float = 0.0
-    kind: str = "stripes"
-    blur: float = 0.0
-
-    def __post_init__(self):
-        if not (math.isfinite(self.width) and self.width > 0):
-            raise ValueError(f"pattern width must be > 0 px, got {self.width!r}")
-        if not math.isfinite(self.shift):
-            raise ValueError(f"pattern shift must be finite, got {self.shift!r}")
-        if self.kind not in ("stripes", "sine"):
-            raise ValueError(f"pattern kind must be 'stripes' or 'sine', got {self.kind!r}")
-        if not (math.isfinite(self.blur) and self.blur >= 0):
-            raise ValueError(f"pattern blur must be >= 0 px, got {self.blur!r}")
-
-    @property
-    def code(self):
-        """Integer kind code for compiled kernels (1 stripes, 2 sine)."""
-        return 1 if self.kind == "stripes" else 2
-
-    def scaled(self, factor):
-        """The same pattern with lengths in units ``factor`` times smaller (a finer grid)."""
-        return Pattern(self.width * factor, self.shift * factor, self.kind, self.blur * factor)
-
-    def irradiance(self, u):
-        """Irradiance in [0, 1] of the rays entering at ``u`` (px)."""
-        w = self.width
-        phase = np.mod(np.asarray(u, dtype=float) - self.shift, 2.0 * w)
-        if self.kind == "sine":
-            # A Gaussian blur multiplies the one harmonic by its Fourier transform.
-            return 0.5 * (1.0 + math.exp(-0.5 * (math.pi * self.blur / w) ** 2) * np.cos(np.pi * phase / w))
-        if self.blur == 0.0:
-            return (phase < w).astype(float)
-        # Lit intervals [2wm, 2wm + w) near u, each convolved with the Gaussian.
-        reach = math.ceil(6.0 * self.blur / (2.0 * w)) + 1
-        z = np.sqrt(0.5) / self.blur
-        total = np.zeros_like(phase)
-        for m in range(-reach, reach + 1):
-            a = phase - 2.0 * w * m
-            total += 0.5 * (special.erf(z * a) - special.erf(z * (a - w)))
-        return total
+__all__ = ["Geometry"]
 
 
 def _box_hits_segment(box, p, q):

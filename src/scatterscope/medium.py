@@ -5,7 +5,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["Medium"]
+import numpy as np
+
+__all__ = ["Medium", "bounce_weights"]
+
+
+def bounce_weights(sigma_s, bounces):
+    """``sigma_s^k`` for ``k = 1..bounces``: the weight of bounce ``k``'s image rendered at ``sigma_s = 1``.
+
+    The paper's two-step rendering (Sec. 5.3, Eqs. 10-11): the bounces are
+    rendered once per ``g`` and ``sigma_s`` only weighs their sum. The
+    paper's ``sigma_s^(k-1)`` leaves ``I_1``'s own factor in its scale; here
+    ``I_1`` carries it, so ``k``.
+    """
+    return float(sigma_s) ** np.arange(1, int(bounces) + 1)
 
 
 def _finite(name, value):

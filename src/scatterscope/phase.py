@@ -21,18 +21,28 @@ Two in-plane variants are offered:
 Both variants view the scattering toward the camera with the 3-D HG at
 90 degrees, ``p(pi/2)``, so ``I_1`` is the same in both and they differ from
 the second bounce on.
+
+The slab's Monte Carlo uses the 3-D HG itself; its compiled kernels
+(``hg``, ``sample_hg``, ``hg_ratio``, ``hg_score``) sit here beside the NumPy
+``henyey_greenstein`` they are tested against (``tests/test_phase.py``).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+from numba import njit
 from scipy.special import ellipe
 
 __all__ = [
     "henyey_greenstein",
+    "hg",
+    "sample_hg",
+    "hg_ratio",
+    "hg_score",
     "flatland_hg",
     "inplane_share",
     "PlanePhase",
@@ -47,6 +57,34 @@ def henyey_greenstein(cos_theta, g):
     """Sphere-normalised HG phase function, the paper's Eq. (2), in 1/sr."""
     cos_theta = np.asarray(cos_theta, dtype=float)
     return (1.0 - g * g) / (4.0 * np.pi * (1.0 + g * g - 2.0 * g * cos_theta) ** 1.5)
+
+
+@njit(cache=True)
+def hg(mu, g):
+    """Compiled ``henyey_greenstein`` of one cosine ``mu`` (travel directions), 1/sr."""
+    return (1.0 - g * g) / (4.0 * math.pi) / (1.0 + g * g - 2.0 * g * mu) ** 1.5
+
+
+@njit(cache=True)
+def sample_hg(g, xi):
+    """Cosine of an HG scattering angle drawn by the uniform number ``xi`` in [0, 1) (inverse CDF)."""
+    if abs(g) < 1e-6:
+        return 1.0 - 2.0 * xi
+    s = (1.0 - g * g) / (1.0 - g + 2.0 * g * xi)
+    return min(1.0, max(-1.0, (1.0 + g * g - s * s) / (2.0 * g)))
+
+
+@njit(cache=True)
+def hg_ratio(mu, g, g0):
+    """``p_g(mu) / p_g0(mu)``: the likelihood ratio of one scattering reweighted from ``g0`` to ``g``."""
+    x = (1.0 + g0 * g0 - 2.0 * g0 * mu) / (1.0 + g * g - 2.0 * g * mu)
+    return (1.0 - g * g) / (1.0 - g0 * g0) * x * math.sqrt(x)
+
+
+@njit(cache=True)
+def hg_score(mu, g):
+    """``d log p_g(mu) / dg``."""
+    return -2.0 * g / (1.0 - g * g) + 3.0 * (mu - g) / (1.0 + g * g - 2.0 * g * mu)
 
 
 def flatland_hg(cos_theta, g):

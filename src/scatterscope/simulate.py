@@ -16,7 +16,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .geometry import Geometry, Pattern
+from .geometry import Geometry
+from .patterns import Pattern
 from .phase import PlanePhase
 from .transport import render_bounces
 from .transport.slab import render_slab, slab_orders

@@ -40,6 +40,8 @@ from importlib import resources
 
 import numpy as np
 
+from .medium import bounce_weights
+
 __all__ = ["MAX_SIDE", "viewer_arrays", "write_viewer_data", "read_viewer_data", "recombine", "angular",
            "build_viewer"]
 
@@ -114,10 +116,6 @@ def read_viewer_data(path):
                 for _, grp in sorted(f.items())]
 
 
-def _weights(sigma_s, n):
-    return float(sigma_s) ** np.arange(1, n + 1)
-
-
 def recombine(data, g_index, sigma_s, bounce="all"):
     """What the viewer shows for candidate ``g_index`` and ``sigma_s`` (1/px).
 
@@ -126,7 +124,7 @@ def recombine(data, g_index, sigma_s, bounce="all"):
     Returns ``{"c", "residual_multiple", "residual", "image", "residual_map"}``.
     """
     s_parts, m_parts = data["single_parts"][g_index], data["multiple_parts"][g_index]
-    w = _weights(sigma_s, s_parts.shape[0])
+    w = bounce_weights(sigma_s, s_parts.shape[0])
     model_s, model_m = np.tensordot(w, s_parts, axes=1), np.tensordot(w, m_parts, axes=1)
     i1, im = np.nan_to_num(data["single"]), np.nan_to_num(data["multiple"])
     w1, wm = data["w_single"], data["w_multiple"]
@@ -150,7 +148,7 @@ def angular(data, c, sigma_s, x, y):
     if "lightfield" not in data:
         return None
     fields = data["lightfield"]
-    return c * _weights(sigma_s, fields.shape[0])[:, None] * fields[:, :, int(y), int(x)]
+    return c * bounce_weights(sigma_s, fields.shape[0])[:, None] * fields[:, :, int(y), int(x)]
 
 
 def _packed(a):

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry import Geometry, Pattern
+from ..geometry import Geometry
+from ..patterns import Pattern
 from ..store import write_toml
 from ._base import CaptureError, describe
 from ._corrections import Rectify, linearise

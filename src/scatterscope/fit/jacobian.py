@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..medium import bounce_weights
 from ..separate import separate
 from .objective import weighted_residual
 
@@ -51,7 +52,7 @@ def slope_jacobian(objective, theta, fit_blur, slopes=None):
     model = objective.model
     slopes = model.pattern_slopes(sigma_t, g, blur) if slopes is None else slopes
     k = np.arange(1, slopes.shape[2] + 1)
-    w, dw = sigma_s**k, k * sigma_s ** (k - 1.0)
+    w, dw = bounce_weights(sigma_s, k.size), k * sigma_s ** (k - 1.0)
     # channels: the value, d/dsigma_t, d/dsigma_s, d/dg, d/dblur
     mixed = np.einsum("jnkyx,jk->nyxj", slopes[[0, 1, 0, 2, 3]], np.stack([w, w, dw, w, w]))
     sep = separate(iter(mixed), model.patterns, model.geometry, estimator=model.estimator)

@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..medium import bounce_weights
 from ..separate import separate
 from ..transport import render_bounces, render_patterns
 from ..transport.paths import trace_paths
@@ -63,7 +64,7 @@ class CaptureModel:
 
     def separate_bounces(self, images, sigma_s):
         """``(I1, IM)`` of ``(N, K, rows, cols)`` unit bounce images, the bounces weighted by ``sigma_s^k``."""
-        weights = float(sigma_s) ** np.arange(1, images.shape[1] + 1)
+        weights = bounce_weights(sigma_s, images.shape[1])
         sep = separate((im[..., None] for im in weighted_sum(images, weights)), self.patterns, self.geometry,
                        estimator=self.estimator)
         return sep.single[..., 0].astype(float), sep.multiple[..., 0].astype(float)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import optimize
 
+from ..medium import bounce_weights
 from .objective import fit_weights
 from .uncertainty import G_BOUND, Estimate
 
@@ -27,7 +28,7 @@ def fit_naive(single, multiple, sigma_t, model, weights=None):
         higher = units[1:]
 
         def misfit(s):
-            m = a * np.tensordot(float(s) ** np.arange(1, len(higher) + 1), higher, axes=1)
+            m = a * np.tensordot(bounce_weights(s, len(higher)), higher, axes=1)
             return float(np.sum(wm * (m - np.nan_to_num(multiple)) ** 2))
 
         r = optimize.minimize_scalar(misfit, bounds=(1e-6 * sigma_t, sigma_t), method="bounded",

@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .montecarlo import _irradiance, _irradiance_slope
+from ..patterns import irradiance, irradiance_slope
 from .raster import box_span, deposit
 
 __all__ = ["beam_fluence", "beam_fluences", "entry_rays", "irradiances"]
@@ -33,9 +33,9 @@ def _lit(out, u, table, slope):
         for q in range(table.shape[0]):
             code, width, shift, blur = int(table[q, 0]), table[q, 1], table[q, 2], table[q, 3]
             if slope:
-                out[p, q] = _irradiance_slope(u[p], code, width, shift, blur)
+                out[p, q] = irradiance_slope(u[p], code, width, shift, blur)
             else:
-                out[p, q] = _irradiance(u[p], code, width, shift, blur)
+                out[p, q] = irradiance(u[p], code, width, shift, blur)
 
 
 def irradiances(u, patterns, slope=False, dtype=np.float64):

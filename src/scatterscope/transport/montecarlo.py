@@ -24,89 +24,12 @@ import numpy as np
 from numba import njit, prange
 
 from ..limits import check_memory
+from ..patterns import irradiance
 from ..phase import PlanePhase
+from .kernels import uniform
 from .raster import box_span, deposit
 
 __all__ = ["MCResult", "render_mc"]
-
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
-_MIX2 = np.uint64(0x94D049BB133111EB)
-_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
-
-
-@njit(cache=True)
-def _uniform(state):
-    """Next double in [0, 1) of a splitmix64 stream held in ``state[0]``."""
-    state[0] += _GOLDEN
-    z = state[0]
-    z = (z ^ (z >> _S30)) * _MIX1
-    z = (z ^ (z >> _S27)) * _MIX2
-    z = z ^ (z >> _S31)
-    return float(z >> _S11) * (1.0 / 9007199254740992.0)
-
-
-@njit(cache=True)
-def _phase(u, shift, width):
-    """``(u - shift) mod 2 width`` by ``floor`` (a float ``%`` compiles to the slow ``fmod``)."""
-    x = u - shift
-    return x - 2.0 * width * math.floor(x / (2.0 * width))
-
-
-@njit(cache=True)
-def _near_edges(phase, width, z):
-    """The range of lit intervals ``[2 width m, 2 width m + width)`` with an edge within ``6 / z`` of ``phase``
-    or around it: the only terms of the blurred stripes that are not exactly 0 in double precision."""
-    reach = 6.0 / z
-    return (int(math.ceil((phase - width - reach) / (2.0 * width))),
-            int(math.floor((phase + reach) / (2.0 * width))) + 1)
-
-
-@njit(cache=True)
-def _irradiance(u, code, width, shift, blur):
-    """Compiled twin of ``Pattern.irradiance`` with blur (code 0: all lit, 1 stripes, 2 sine)."""
-    if code == 0:
-        return 1.0
-    phase = _phase(u, shift, width)
-    if code == 2:
-        damp = math.exp(-0.5 * (math.pi * blur / width) ** 2)
-        return 0.5 * (1.0 + damp * math.cos(math.pi * phase / width))
-    if blur == 0.0:
-        return 1.0 if phase < width else 0.0
-    z = math.sqrt(0.5) / blur
-    total = 0.0
-    for m in range(*_near_edges(phase, width, z)):
-        rise, fall = z * (phase - 2.0 * width * m), z * (phase - 2.0 * width * m - width)
-        if rise < -6.0 or fall > 6.0:
-            continue  # both erf are +-1 in double precision: the term is exactly 0
-        if rise > 6.0 and fall < -6.0:
-            total += 1.0  # inside the stripe: exactly 1, as above
-            continue
-        total += 0.5 * (math.erf(rise) - math.erf(fall))
-    return total
-
-
-@njit(cache=True)
-def _irradiance_slope(u, code, width, shift, blur):
-    """``d/dblur`` of ``_irradiance``: 0 unblurred (and for full light)."""
-    if code == 0 or blur == 0.0:
-        return 0.0
-    phase = _phase(u, shift, width)
-    if code == 2:
-        damp = math.exp(-0.5 * (math.pi * blur / width) ** 2)
-        return -0.5 * damp * (math.pi / width) ** 2 * blur * math.cos(math.pi * phase / width)
-    z = math.sqrt(0.5) / blur
-    total = 0.0
-    for m in range(*_near_edges(phase, width, z)):
-        a = phase - 2.0 * width * m
-        b = a - width
-        # an edge over 6 / z away adds below 1e-15 of a near one's
-        if abs(z * a) < 6.0:
-            total += a * math.exp(-(z * a) ** 2)
-        if abs(z * b) < 6.0:
-            total -= b * math.exp(-(z * b) ** 2)
-    return -total * z / (blur * math.sqrt(math.pi))
-
 
 def _guide_table(cdf, size=16384):
     """``guide[i]``: the last CDF node at or below ``i / size``, so a lookup walks a step or two."""
@@ -136,8 +59,8 @@ def _trace(out, counts, seeds, n_photons, entry, theta0, w0, sigma_t, albedo, ca
         weight = np.empty(1)  # deposit's one channel
         collisions = 0
         for _ in range(n_photons):
-            u = _uniform(state) * length
-            w = w0 * _irradiance(u, int(code), width, shift, 0.0)
+            u = uniform(state) * length
+            w = w0 * irradiance(u, int(code), width, shift, 0.0)
             if w == 0.0:
                 continue
             x, y = ex + u * tx, ey + u * ty
@@ -149,7 +72,7 @@ def _trace(out, counts, seeds, n_photons, entry, theta0, w0, sigma_t, albedo, ca
             x += wx * max(t0, 0.0)
             y += wy * max(t0, 0.0)
             for k in range(n_bounces):
-                free = -math.log(1.0 - _uniform(state)) / sigma_t
+                free = -math.log(1.0 - uniform(state)) / sigma_t
                 wall = box_span(x, y, wx, wy, nx, ny)[1]
                 if track:
                     weight[0] = w * albedo * sigma_t * camera
@@ -164,7 +87,7 @@ def _trace(out, counts, seeds, n_photons, entry, theta0, w0, sigma_t, albedo, ca
                     iy = min(max(int(math.floor(y)), 0), ny - 1)
                     img[k, iy, ix, 0] += w * albedo * camera
                 w *= albedo * share
-                theta += _sample_offset(_uniform(state), theta_tab, cdf_tab, guide)
+                theta += _sample_offset(uniform(state), theta_tab, cdf_tab, guide)
                 wx, wy = math.cos(theta), math.sin(theta)
         counts[b] = collisions
 

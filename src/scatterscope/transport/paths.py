@@ -28,58 +28,12 @@ from numba import get_num_threads, njit, prange
 
 from ..limits import check_memory
 from ..medium import Medium
-from ..phase import henyey_greenstein
+from ..phase import henyey_greenstein, hg_ratio, hg_score
 from .beam import beam_fluences, entry_rays, irradiances
-from .montecarlo import _uniform
-from .slab import SlabBounces, _fly, _fresnel, _hg_cos, _turn, single_scale
+from .kernels import GONE, no_images, walk_slab
+from .slab import SlabBounces, single_scale
 
 __all__ = ["SlabPaths", "trace_paths"]
-
-_GONE = -2  # the photon has left: no later collision
-_OUTSIDE = -1  # a collision outside every pixel: not tallied
-
-
-@njit(parallel=True, cache=True)
-def _record(pix, contrib, dist, up, scat, u_out, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index,
-            nx, ny):
-    """``render_slab``'s photons (the same streams, the same order of draws), every collision recorded."""
-    bounces = pix.shape[1]
-    ex, ey, tx, ty, length = entry
-    norm = (1.0 - g * g) / (4.0 * math.pi)
-    camera = (1.0 - _fresnel(1.0, index)) / (index * index)
-    for b in prange(seeds.shape[0]):
-        state = np.array([seeds[b]], dtype=np.uint64)
-        for j in range(per_batch):
-            p = b * per_batch + j
-            u = length * _uniform(state)
-            u_out[p] = u
-            w = w0
-            px, py = ex + u * tx, ey + u * ty
-            pz = band[0] + (band[1] - band[0]) * _uniform(state)
-            dx, dy, dz = wx, wy, 0.0
-            path = 0.0
-            for k in range(bounces):
-                px, py, pz, dz, w, flown = _fly(px, py, pz, dx, dy, dz, w, nx, ny, h, sigma_t, index, state)
-                path += flown
-                if w <= 0.0:
-                    pix[p, k:] = _GONE
-                    break
-                ix, iy = int(px), int(py)
-                inside = 0 <= ix < nx and 0 <= iy < ny and 0.0 <= pz <= h
-                pix[p, k] = iy * nx + ix if inside else _OUTSIDE
-                contrib[p, k] = w * norm / (1.0 + g * g - 2.0 * g * dz) ** 1.5 * math.exp(-sigma_t * (h - pz)) * camera
-                dist[p, k] = path + (h - pz)
-                up[p, k] = dz
-                mu = _hg_cos(g, _uniform(state))
-                scat[p, k] = mu
-                dx, dy, dz = _turn(dx, dy, dz, mu, 2.0 * math.pi * _uniform(state))
-
-
-@njit(cache=True)
-def _hg_score(mu, g):
-    """``d log p_g(mu) / dg`` of the HG."""
-    return -2.0 * g / (1.0 - g * g) + 3.0 * (mu - g) / (1.0 + g * g - 2.0 * g * mu)
-
 
 @njit(parallel=True, cache=True)
 def _reweight(out, starts, pix, contrib, dist, up, scat, lit, dlit, first, d_sigma, g, g0):
@@ -92,23 +46,20 @@ def _reweight(out, starts, pix, contrib, dist, up, scat, lit, dlit, first, d_sig
     """
     bounces, n_patterns, slopes = pix.shape[1], out.shape[3], out.shape[4] == 4
     same_g = g == g0
-    # p_g(mu) / p_g0(mu) = scale * (b0 / b)^1.5 with b = 1 + g^2 - 2 g mu
-    scale = (1.0 - g * g) / (1.0 - g0 * g0)
     for i in prange(out.shape[0]):
         img = out[i]
         for p in range(starts[i], starts[i + 1]):
             ratio, score = 1.0, 0.0
             for k in range(bounces):
                 cell = pix[p, k]
-                if cell == _GONE:
+                if cell == GONE:
                     break
                 if k >= first and cell >= 0:
                     e = contrib[p, k] * math.exp(-d_sigma * dist[p, k]) * ratio
                     if not same_g:
-                        x = (1.0 + g0 * g0 - 2.0 * g0 * up[p, k]) / (1.0 + g * g - 2.0 * g * up[p, k])
-                        e *= scale * x * math.sqrt(x)
+                        e *= hg_ratio(up[p, k], g, g0)
                     if slopes:
-                        e_sigma, e_g = -dist[p, k] * e, e * (score + _hg_score(up[p, k], g))
+                        e_sigma, e_g = -dist[p, k] * e, e * (score + hg_score(up[p, k], g))
                         for q in range(n_patterns):
                             img[k, cell, q, 0] += e * lit[p, q]
                             img[k, cell, q, 1] += e_sigma * lit[p, q]
@@ -118,10 +69,9 @@ def _reweight(out, starts, pix, contrib, dist, up, scat, lit, dlit, first, d_sig
                         for q in range(n_patterns):
                             img[k, cell, q, 0] += e * lit[p, q]
                 if not same_g:
-                    x = (1.0 + g0 * g0 - 2.0 * g0 * scat[p, k]) / (1.0 + g * g - 2.0 * g * scat[p, k])
-                    ratio *= scale * x * math.sqrt(x)
+                    ratio *= hg_ratio(scat[p, k], g, g0)
                 if slopes:
-                    score += _hg_score(scat[p, k], g)
+                    score += hg_score(scat[p, k], g)
 
 
 @dataclass(frozen=True, eq=False)
@@ -196,7 +146,7 @@ class SlabPaths:
             value = np.stack([value, kept[True][0], np.zeros_like(value), kept[True][1]])
         value = value * float(henyey_greenstein(0.0, g) / henyey_greenstein(0.0, 0.0))
         if slopes:
-            value[2] = value[0] * _hg_score(0.0, g)  # I_1 goes as p_g(pi/2)
+            value[2] = value[0] * hg_score(0.0, g)  # I_1 goes as p_g(pi/2)
         return value
 
     def unit_images(self, sigma_t, g, patterns, per_batch=False, slopes=False, halves=False):
@@ -245,7 +195,7 @@ class SlabPaths:
 
 
 def _run(sigma_t, geometry, slab, g, bounces, photons, seeds, batches, first):
-    """One recorded run of ``batches`` streams from ``seeds`` (``render_slab``'s ``_tally`` without the tally)."""
+    """One recorded run of ``batches`` streams from ``seeds`` (``render_slab``'s ``_tally``, recording)."""
     per_batch = max(1, int(photons) // batches)
     (ex, ey), (tx, ty) = geometry.local_entry()
     z0, z1 = slab.band
@@ -254,9 +204,10 @@ def _run(sigma_t, geometry, slab, g, bounces, photons, seeds, batches, first):
     run = _Run(np.empty((n, bounces), np.int32), np.empty((n, bounces), np.float32), np.empty((n, bounces), np.float32),
                np.empty((n, bounces), np.float32), np.empty((n, bounces), np.float32), np.empty(n), per_batch, first)
     wx, wy = geometry.direction
-    _record(run.pix, run.contrib, run.dist, run.up, run.scat, run.u, seeds.generate_state(batches, dtype=np.uint64),
-            per_batch, (ex, ey, tx, ty, geometry.entry_length), wx, wy, geometry.beam_width * (z1 - z0) / per_batch,
-            (z0, z1), float(slab.height), float(sigma_t), float(g), float(slab.index), geometry.nx, geometry.ny)
+    walk_slab(seeds.generate_state(batches, dtype=np.uint64), per_batch, (ex, ey, tx, ty, geometry.entry_length), wx, wy,
+              geometry.beam_width * (z1 - z0) / per_batch, (z0, z1), float(slab.height), float(sigma_t), float(g),
+              float(slab.index), geometry.nx, geometry.ny, *no_images(),
+              (run.pix, run.contrib, run.dist, run.up, run.scat, run.u))
     return run
 
 

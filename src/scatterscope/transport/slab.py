@@ -33,13 +33,12 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numba import njit, prange
 
 from ..limits import check_memory
-from ..medium import Medium
+from ..medium import Medium, bounce_weights
 from ..phase import henyey_greenstein
 from .beam import beam_fluence
-from .montecarlo import _irradiance, _uniform
+from .kernels import no_record, walk_slab
 
 __all__ = ["Slab", "SlabBounces", "slab_single", "render_slab", "slab_orders"]
 
@@ -133,145 +132,20 @@ class SlabBounces:
         """The angular distribution of order-``k`` light for ``sigma_s`` (1/px), ``(K_l, n_angles, ny, nx)``."""
         if self.unit_lightfields is None:
             raise ValueError("light fields were not kept: render with lightfields > 0")
-        return self.unit_lightfields * (float(sigma_s) ** np.arange(1, len(self.unit_lightfields) + 1))[:, None, None, None]
+        return self.unit_lightfields * bounce_weights(sigma_s, len(self.unit_lightfields))[:, None, None, None]
 
     def images(self, sigma_s):
-        return self.unit_images * (float(sigma_s) ** np.arange(1, self.n_bounces + 1))[:, None, None]
+        return self.unit_images * bounce_weights(sigma_s, self.n_bounces)[:, None, None]
 
     def stderr(self, sigma_s):
-        return self.unit_stderr * (float(sigma_s) ** np.arange(1, self.n_bounces + 1))[:, None, None]
+        return self.unit_stderr * bounce_weights(sigma_s, self.n_bounces)[:, None, None]
 
     def total(self, sigma_s):
         return self.images(sigma_s).sum(axis=0)
 
 
-@njit(cache=True)
-def _exit(px, py, pz, dx, dy, dz, nx, ny, h):
-    """Distance along ``d`` from inside the box ``[0, nx] x [0, ny] x [0, h]`` to its boundary."""
-    return max(min(_axis_exit(px, dx, float(nx)), _axis_exit(py, dy, float(ny)), _axis_exit(pz, dz, h)), 0.0)
-
-
-@njit(cache=True)
-def _axis_exit(p, d, n):
-    if d > 0.0:
-        return (n - p) / d
-    if d < 0.0:
-        return -p / d
-    return math.inf
-
-
-@njit(cache=True)
-def _hg_cos(g, xi):
-    """Cosine of the HG scattering angle for the uniform number ``xi`` (inverse CDF)."""
-    if abs(g) < 1e-6:
-        return 1.0 - 2.0 * xi
-    s = (1.0 - g * g) / (1.0 - g + 2.0 * g * xi)
-    return min(1.0, max(-1.0, (1.0 + g * g - s * s) / (2.0 * g)))
-
-
-@njit(cache=True)
-def _turn(dx, dy, dz, mu, phi):
-    """Direction at angle ``acos(mu)`` from ``d``, azimuth ``phi``."""
-    sin_t = math.sqrt(max(0.0, 1.0 - mu * mu))
-    if abs(dz) > 0.99999:
-        sign = 1.0 if dz > 0.0 else -1.0
-        return sin_t * math.cos(phi), sin_t * math.sin(phi), sign * mu
-    a = math.sqrt(1.0 - dz * dz)
-    cp, sp = math.cos(phi), math.sin(phi)
-    nx = sin_t * (dx * dz * cp - dy * sp) / a + dx * mu
-    ny = sin_t * (dy * dz * cp + dx * sp) / a + dy * mu
-    nz = -sin_t * a * cp + dz * mu
-    return nx, ny, nz
-
-
-@njit(cache=True)
-def _fresnel(mu, index):
-    """Unpolarised Fresnel reflectance leaving a medium of ``index`` into air at incidence cosine ``mu``; 1 past the critical angle."""
-    sin_t = index * math.sqrt(max(0.0, 1.0 - mu * mu))
-    if sin_t >= 1.0:
-        return 1.0
-    cos_t = math.sqrt(1.0 - sin_t * sin_t)
-    rs = (index * mu - cos_t) / (index * mu + cos_t)
-    rp = (index * cos_t - mu) / (index * cos_t + mu)
-    return 0.5 * (rs * rs + rp * rp)
-
-
-@njit(cache=True)
-def _fly(px, py, pz, dx, dy, dz, w, nx, ny, h, sigma_t, index, state):
-    """One flight to the next collision: position, ``dz``, weight (0 where the photon is gone) and the length flown.
-
-    Index-matched (``index == 1``): a collision forced before the walls, the
-    weight taking its probability. With a refractive surface a flight that
-    would leave through it either collides (with that probability, the
-    weight kept) or reaches the surface and is reflected, the weight taking
-    the Fresnel reflectance (1 under total internal reflection), and flies on.
-    """
-    flown = 0.0
-    while True:
-        reach = _exit(px, py, pz, dx, dy, dz, nx, ny, h)
-        hit = -math.expm1(-sigma_t * reach)
-        if hit <= 0.0:
-            return px, py, pz, dz, 0.0, flown
-        if index == 1.0 or dz <= 0.0 or (h - pz) > dz * reach * (1.0 + 1e-12):
-            w *= hit  # forced collision before the walls
-            t = -math.log1p(-_uniform(state) * hit) / sigma_t
-            return px + t * dx, py + t * dy, pz + t * dz, dz, w, flown + t
-        xi = _uniform(state)
-        if xi < hit:
-            t = -math.log1p(-xi) / sigma_t
-            return px + t * dx, py + t * dy, pz + t * dz, dz, w, flown + t
-        w *= _fresnel(dz, index)
-        if w <= 0.0:
-            return px, py, pz, dz, 0.0, flown
-        px, py, pz, dz = px + reach * dx, py + reach * dy, h, -dz
-        flown += reach
-
-
-@njit(parallel=True, cache=True)
-def _trace(out, fields, seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, patterns, index):
-    """Trace photons once and tally every pattern, ``out[batch, pattern, order, y, x]``, and, for the first
-    pattern, the azimuth of the light arriving at each collision, ``fields[batch, order - 1, azimuth, y, x]``."""
-    batches, n_patterns, bounces, ny, nx = out.shape
-    n_fields, n_phi = fields.shape[1], fields.shape[2]
-    phi0 = math.atan2(wy, wx)
-    ex, ey, tx, ty, length = entry
-    norm = (1.0 - g * g) / (4.0 * math.pi)
-    camera = (1.0 - _fresnel(1.0, index)) / (index * index)  # out through the surface, straight up (n^2 law)
-    for b in prange(batches):
-        state = np.array([seeds[b]], dtype=np.uint64)
-        img = out[b]
-        lit = np.empty(n_patterns)
-        for _ in range(per_batch):
-            u = length * _uniform(state)
-            for q in range(n_patterns):
-                lit[q] = _irradiance(u, int(patterns[q, 0]), patterns[q, 1], patterns[q, 2], patterns[q, 3])
-            if lit.max() == 0.0:
-                continue
-            w = w0
-            px, py = ex + u * tx, ey + u * ty
-            pz = band[0] + (band[1] - band[0]) * _uniform(state)
-            dx, dy, dz = wx, wy, 0.0
-            for k in range(bounces):
-                px, py, pz, dz, w, _ = _fly(px, py, pz, dx, dy, dz, w, nx, ny, h, sigma_t, index, state)
-                if w <= 0.0:
-                    break
-                ix, iy = int(px), int(py)
-                if 0 <= ix < nx and 0 <= iy < ny and 0.0 <= pz <= h:
-                    # next event toward the camera, straight up (albedo 1: weights of sigma_s = sigma_t)
-                    p_up = norm / (1.0 + g * g - 2.0 * g * dz) ** 1.5
-                    e = w * p_up * math.exp(-sigma_t * (h - pz)) * camera
-                    for q in range(n_patterns):
-                        img[q, k, iy, ix] += e * lit[q]
-                    if 1 <= k <= n_fields:  # collision estimator of the fluence of order-k light
-                        turn = (math.atan2(dy, dx) - phi0) * n_phi / (2.0 * math.pi)
-                        j = int(math.floor(turn + 0.5)) % n_phi
-                        fields[b, k - 1, j, iy, ix] += w * lit[0] / sigma_t
-                mu = _hg_cos(g, _uniform(state))
-                dx, dy, dz = _turn(dx, dy, dz, mu, 2.0 * math.pi * _uniform(state))
-
-
 def _tally(sigma_t, geometry, slab, g, bounces, table, photons, seeds, batches, n_fields, n_angles):
-    """One run of ``_trace``: ``out (batch, pattern, order, y, x)``, the azimuthal fields and photons per batch."""
+    """One run of ``walk_slab``: ``out (batch, pattern, order, y, x)``, the azimuthal fields and photons per batch."""
     per_batch = max(1, int(photons) // batches)
     (ex, ey), (tx, ty) = geometry.local_entry()
     z0, z1 = slab.band
@@ -281,9 +155,9 @@ def _tally(sigma_t, geometry, slab, g, bounces, table, photons, seeds, batches, 
     out = np.zeros((batches, len(table), bounces, geometry.ny, geometry.nx))
     fields = np.zeros((batches, n_fields, int(n_angles), geometry.ny, geometry.nx) if n_fields > 0 else (batches, 0, 1, 1, 1))
     wx, wy = geometry.direction
-    _trace(out, fields, seeds.generate_state(batches, dtype=np.uint64), per_batch,
-           (ex, ey, tx, ty, geometry.entry_length), wx, wy, w0, (z0, z1), float(slab.height), float(sigma_t),
-           float(g), table, float(slab.index))
+    walk_slab(seeds.generate_state(batches, dtype=np.uint64), per_batch, (ex, ey, tx, ty, geometry.entry_length), wx, wy,
+              w0, (z0, z1), float(slab.height), float(sigma_t), float(g), float(slab.index), geometry.nx, geometry.ny,
+              table, out, fields, no_record())
     return out, fields, per_batch
 
 

@@ -10,6 +10,7 @@ from threadpoolctl import ThreadpoolController
 
 from ..geometry import Geometry
 from ..limits import check_memory
+from ..medium import bounce_weights
 from ..phase import PlanePhase
 from .beam import beam_fluences, entry_rays, irradiances
 from .sweep import propagate
@@ -61,12 +62,9 @@ class Bounces:
     def n_bounces(self):
         return self.unit_images.shape[0]
 
-    def _weights(self, sigma_s):
-        return float(sigma_s) ** np.arange(1, self.n_bounces + 1)
-
     def images(self, sigma_s):
         """Physical bounce images ``I_k`` for scattering coefficient ``sigma_s`` (1/px)."""
-        return self.unit_images * self._weights(sigma_s)[:, None, None]
+        return self.unit_images * bounce_weights(sigma_s, self.n_bounces)[:, None, None]
 
     def _kept_fields(self):
         if self.unit_lightfields is None:
@@ -75,11 +73,11 @@ class Bounces:
 
     def lightfields(self, sigma_s):
         """Physical bounce light fields ``L_k`` for ``sigma_s`` (1/px)."""
-        return self._kept_fields() * self._weights(sigma_s)[:, None, None, None]
+        return self._kept_fields() * bounce_weights(sigma_s, self.n_bounces)[:, None, None, None]
 
     def total(self, sigma_s):
         """Sum of the bounce images, the image of Eq. (6) truncated at K bounces."""
-        return np.tensordot(self._weights(sigma_s), self.unit_images, axes=1)
+        return np.tensordot(bounce_weights(sigma_s, self.n_bounces), self.unit_images, axes=1)
 
     def total_lightfield(self, sigma_s):
         """The complete light field of Eq. (11), truncated at K bounces.
@@ -88,7 +86,7 @@ class Bounces:
         paper writes ``sigma_s^(k-1)`` because its common scale ``c`` takes one
         factor of ``sigma_s``.
         """
-        return np.tensordot(self._weights(sigma_s), self._kept_fields(), axes=1)
+        return np.tensordot(bounce_weights(sigma_s, self.n_bounces), self._kept_fields(), axes=1)
 
 
 def scatter_matrix(phase, n_angles):
