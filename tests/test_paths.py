@@ -79,7 +79,7 @@ def test_the_fits_exact_jacobian_matches_differences(block):
     from scatterscope.fit.objective import Objective
     patterns = [Pattern(4.0, float(k)) for k in range(8)]
     model = SlabCaptureModel(GEO, patterns, "fit", 6, SLAB, photons=20_000)
-    single, multiple = model.separated(0.25, 0.3, 0.2, 0.4)
+    single, multiple = model.separated(0.25, 0.2, 0.3, 0.4)
     theta = np.array([0.26, 0.19, 0.35, 1.1, 0.3])
     objective = Objective(model, single, multiple, 0.3, block=block)
     exact, base = slope_jacobian(objective, theta, True)
@@ -128,13 +128,13 @@ def test_the_final_fit_is_not_pulled_toward_its_anchor():
     patterns = [Pattern(1.0, 0.0, blur=0.3), Pattern(1.0, 1.0, blur=0.3)]
     sigma_t, sigma_s = 0.3, 0.27
     data = SlabCaptureModel(GEO, patterns, "fit", 14, SLAB, photons=1_600_000, seed=7)
-    single, multiple = data.separated(sigma_t, 0.0, sigma_s, 0.3)
+    single, multiple = data.separated(sigma_t, sigma_s, 0.0, 0.3)
 
     def fit(start, method):
         model = SlabCaptureModel(GEO, patterns, "fit", 14, SLAB, photons=200_000, seed=1)
         target = objective.Objective(model, single, multiple, 0.3, block=4)
         model.anchor(sigma_t, start)
-        c = target.weigh_by_model(sigma_t, start, sigma_s, 0.3)
+        c = target.weigh_by_model(sigma_t, sigma_s, start, 0.3)
         theta, jac, res = method(target, np.array([sigma_t, sigma_s, start, c, 0.3]), False)
         noise = float(uncertainty.model_noise(target, theta, jac)[2, 2])
         return theta[2], np.sqrt(noise), np.sqrt(noise + uncertainty.residual_covariance(jac, res, target.shapes)[2, 2])

@@ -108,3 +108,15 @@ def test_hg_sampling_follows_the_hg_cdf(g):
 
     assert stats.kstest(mu, cdf).pvalue > 1e-3
     assert mu.mean() == pytest.approx(g, abs=4e-3)  # the mean cosine; its sd is below 1.6e-3 here
+
+
+def test_one_range_per_parameter_bounds_every_fit():
+    """The ranges of ``fit.parameters`` are those the fit keeps and the estimate's intervals are clipped to."""
+    from scatterscope.fit import Estimate
+    from scatterscope.fit.parameters import G, bounded
+
+    theta = bounded([0.2, 0.5, 1.3, 2.0, -0.1])
+    assert list(theta) == [0.2, 0.2, G.upper, 2.0, 0.0]  # sigma_s <= sigma_t, g at its bound, blur >= 0
+    e = Estimate(0.2, 0.1, 0.949, 1.0, 0.0, 5, cov=np.diag([1e-6, 1e-6, 1e-2, 1e-6, 1e-6]))
+    assert e.interval("g")[1] == G.upper and e.at_bound("g")
+    assert e.interval("albedo")[0] > 0.0 and e.bounds("sigma_s") == (0.0, 0.2)

@@ -232,7 +232,7 @@ def test_slab_fit_recovers_a_slab_capture():
     geo = Geometry((0, 0, 40, 30), ((0.0, 5.0), (0.0, 25.0)), 0.0)
     patterns = [Pattern(4.0, float(k)) for k in range(8)]
     model = SlabCaptureModel(geo, patterns, "fit", 10, Slab(8.0, (3.0, 5.0)), photons=100_000)
-    single, multiple = model.separated(0.25, 0.3, 0.2)
+    single, multiple = model.separated(0.25, 0.2, 0.3)
     start = Estimate(0.246, 0.17, 0.315, 1.0, 0.0, 10)
     est = fit_corrected(single, multiple, model, start, search=model, fit_blur=False)
     assert model.renders == 1  # never re-anchored

@@ -32,7 +32,7 @@ def test_bounce_shares_recombine_to_the_modelled_separation():
     model = CaptureModel(geo, patterns, "fit", 6, supersample=1, n_angles=16)
     s_parts, m_parts = separated_components(model, 0.2, 0.4)
     for sigma_s in (0.05, 0.15):
-        single, multiple = model.separated(0.2, 0.4, sigma_s)
+        single, multiple = model.separated(0.2, sigma_s, 0.4)
         w = sigma_s ** np.arange(1, 7)
         assert np.allclose(np.tensordot(w, s_parts, axes=1), single, rtol=1e-5, atol=1e-6 * single.max())
         assert np.allclose(np.tensordot(w, m_parts, axes=1), multiple, rtol=1e-5, atol=1e-6 * multiple.max())

@@ -24,8 +24,9 @@ from .corrected import fit_corrected, landscape
 from .models import CaptureModel, SlabCaptureModel, separated_components
 from .naive import fit_naive
 from .objective import MODEL_ERROR, fit_weights
-from .uncertainty import G_BOUND, PARAMS, Estimate
+from .parameters import NAMES, PARAMETERS, Parameter
+from .uncertainty import Estimate
 
 __all__ = ["AnalysisError", "Attenuation", "Estimate", "CaptureModel", "SlabCaptureModel", "attenuation", "fit_naive",
            "fit_corrected", "fit_weights", "estimate_blur", "entry_pixels", "landscape", "separated_components",
-           "G_BOUND", "MODEL_ERROR", "PARAMS"]
+           "MODEL_ERROR", "NAMES", "PARAMETERS", "Parameter"]

@@ -9,7 +9,8 @@ from scipy import optimize
 
 from .jacobian import jacobian, slope_jacobian
 from .objective import Objective, relative_rms
-from .uncertainty import G_BOUND, Estimate, inverse_normal, model_noise, residual_covariance
+from .parameters import NAMES, G, bounded
+from .uncertainty import Estimate, inverse_normal, model_noise, residual_covariance
 
 
 def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, search_blur=False, search=None,
@@ -61,12 +62,12 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     if progress:
         progress(0.8, "refining at full resolution")
     fine = Objective(model, single, multiple, blur, **objective)
-    theta = np.array([sigma_t, sigma_s, g, fine.weigh_by_model(sigma_t, g, sigma_s, blur), blur])
+    theta = np.array([sigma_t, sigma_s, g, fine.weigh_by_model(sigma_t, sigma_s, g, blur), blur])
     if model is not search and hasattr(model, "anchor") and model.estimator == "fit":
         theta, jac, res = _anchored_gauss_newton(fine, theta, fit_blur)
     else:  # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
         theta, jac, res = _gauss_newton(fine, theta, fit_blur, steps=0 if model is search else 3)
-    cov = np.full((5, 5), np.nan)
+    cov = np.full((len(NAMES),) * 2, np.nan)
     cov[:jac.shape[1], :jac.shape[1]] = residual_covariance(jac, res, fine.shapes)
     noise = model_noise(fine, theta, jac)
     if noise is not None:
@@ -83,7 +84,7 @@ def _search(coarse, start, search_blur, moves=3, scan=False):
     ``scan`` (a blur nothing has measured) the search starts from
     ``_blur_scan``.
     """
-    x = np.array([math.log(start.sigma_t), min(max(start.albedo, 1e-3), 1.0), float(np.clip(start.g, -0.9, 0.9)),
+    x = np.array([math.log(start.sigma_t), min(max(start.albedo, 1e-3), 1.0), float(np.clip(start.g, *G.start_range)),
                   coarse.blur])
     anchored = hasattr(coarse.model, "anchor")
     if scan:
@@ -108,7 +109,7 @@ def _blur_scan(objective, sigma_t, g, count=6):
     ``I1`` to ``IM``), so each blur of the grid gets its best albedo.
     """
     def misfit(albedo, blur):
-        return float(np.sum(objective.at(sigma_t, g, albedo * sigma_t, blur)[1] ** 2))
+        return float(np.sum(objective.at(sigma_t, albedo * sigma_t, g, blur)[1] ** 2))
 
     best = None
     for blur in np.linspace(0.0, objective.model.patterns[0].width, count + 1)[:-1]:
@@ -133,12 +134,12 @@ def _trust_region_search(objective, x, fit_blur):
 
     def residual(v):
         sigma_t, sigma_s, g, blur = theta(v)
-        return objective.at(sigma_t, g, sigma_s, blur)[1]
+        return objective.at(sigma_t, sigma_s, g, blur)[1]
 
     def exact(v):
         """The slopes in ``v`` with ``c`` projected out (variable projection, Kaufman's form)."""
         sigma_t, sigma_s, g, blur = theta(v)
-        c = objective.at(sigma_t, g, sigma_s, blur)[0]
+        c = objective.at(sigma_t, sigma_s, g, blur)[0]
         jac = slope_jacobian(objective, np.array([sigma_t, sigma_s, g, c, blur]), True)[0]
         scale = jac[:, 3]
         jac = jac - np.outer(scale, scale @ jac) / max(float(scale @ scale), 1e-300)
@@ -147,7 +148,7 @@ def _trust_region_search(objective, x, fit_blur):
 
     slopes = hasattr(objective.model, "pattern_slopes") and objective.model.estimator == "fit"
     result = optimize.least_squares(residual, x[:free], jac=exact if slopes else "2-point",
-                                    bounds=([-np.inf, 1e-6, -G_BOUND, 0.0][:free], [np.inf, 1.0, G_BOUND, top][:free]),
+                                    bounds=([-np.inf, 1e-6, G.lower, 0.0][:free], [np.inf, 1.0, G.upper, top][:free]),
                                     diff_step=1e-4, x_scale=[0.01, 0.01, 0.01, 0.1][:free], xtol=1e-4, ftol=1e-4,
                                     max_nfev=60)
     return np.concatenate([result.x, x[free:]])
@@ -161,8 +162,8 @@ def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
     jac, res = jacobian(objective, theta, fit_blur)
     for _ in range(steps):
         step = np.linalg.lstsq(jac, -res, rcond=None)[0]
-        trial = _bounded(theta + np.append(step, [0.0] * (5 - step.size)))
-        trial[3] = objective.at(trial[0], trial[2], trial[1], trial[4])[0]
+        trial = bounded(theta + np.append(step, [0.0] * (len(NAMES) - step.size)))
+        trial[3] = objective.at(trial[0], trial[1], trial[2], trial[4])[0]
         trial_res = objective.theta_residual(trial)
         if float(trial_res @ trial_res) >= (1.0 - rtol) * float(res @ res):
             if float(trial_res @ trial_res) < float(res @ res):
@@ -207,19 +208,9 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(
         albedo = theta[1] / theta[0]
         moves = np.array([step[0] / theta[0], (step[1] - albedo * step[0]) / theta[0], step[2]])
         step *= min(1.0, *(r / max(abs(m), 1e-300) for r, m in zip(reach, moves)))
-        theta = _bounded(theta + np.append(step, [0.0] * (5 - free)))
+        theta = bounded(theta + np.append(step, [0.0] * (len(NAMES) - free)))
         if last:
             return theta, jac, res
-
-
-def _bounded(theta):
-    """Keep ``0 < sigma_s <= sigma_t``, ``|g| <= G_BOUND`` and ``blur >= 0``."""
-    theta = theta.copy()
-    theta[0] = max(theta[0], 1e-9)
-    theta[1] = min(max(theta[1], 1e-9), theta[0])
-    theta[2] = float(np.clip(theta[2], -G_BOUND, G_BOUND))
-    theta[4] = max(theta[4], 0.0)
-    return theta
 
 
 def landscape(single, multiple, model, estimate, n_g=9, n_s=21, weights=None, variances=(None, None), block=1):
@@ -229,8 +220,8 @@ def landscape(single, multiple, model, estimate, n_g=9, n_s=21, weights=None, va
     at the best scale ``c``, relative to its minimum on the grid.
     """
     objective = Objective(model, single, multiple, estimate.blur, weights, variances, block)
-    g = np.clip(estimate.g + np.linspace(-0.15, 0.15, n_g), -G_BOUND, G_BOUND)
+    g = np.clip(estimate.g + np.linspace(-0.15, 0.15, n_g), G.lower, G.upper)
     sigma_s = np.linspace(0.7, min(1.3, estimate.sigma_t / estimate.sigma_s), n_s) * estimate.sigma_s
-    misfit = np.array([[float(np.sum(objective.at(estimate.sigma_t, gi, si, estimate.blur)[1] ** 2)) for si in sigma_s]
+    misfit = np.array([[float(np.sum(objective.at(estimate.sigma_t, si, gi, estimate.blur)[1] ** 2)) for si in sigma_s]
                        for gi in g])
     return g, sigma_s, misfit / misfit.min()

@@ -31,7 +31,7 @@ def jacobian(objective, theta, fit_blur=True):
     cols = []
     for i, h in enumerate(steps):
         if h is None:  # c enters linearly
-            models = objective.modelled(theta[0], theta[2], theta[1], theta[4])
+            models = objective.modelled(theta[0], theta[1], theta[2], theta[4])
             cols.append(np.concatenate([(np.sqrt(w) * m).ravel() for m, w in zip(models, objective.weights)]))
             continue
         up = theta.copy()

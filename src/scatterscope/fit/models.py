@@ -58,7 +58,7 @@ class CaptureModel:
             sigma_t, self.geometry, [replace(p, blur=max(blur, 0.0)) for p in self.patterns], g=g,
             bounces=self.bounces, supersample=self.supersample, n_angles=self.n_angles))
 
-    def separated(self, sigma_t, g, sigma_s, blur=0.0):
+    def separated(self, sigma_t, sigma_s, g, blur=0.0):
         """The modelled ``(I1, IM)`` of the separation, per unit scale ``c``."""
         return self.separate_bounces(self.pattern_images(sigma_t, g, blur), sigma_s)
 
@@ -158,7 +158,7 @@ def separated_components(model, sigma_t, g, blur=0.0):
 
     Returns ``(S, M)``, each ``(K, rows, cols)``: bounce ``k`` alone
     separated. The ``fit`` and harmonic estimators are linear in the images,
-    so ``model.separated(sigma_t, g, sigma_s, blur)`` is ``sum_k sigma_s^k
+    so ``model.separated(sigma_t, sigma_s, g, blur)`` is ``sum_k sigma_s^k
     (S_k, M_k)`` (Sec. 5.3, through the separation); for ``minmax`` it is an
     approximation. ``S_k + M_k`` is bounce ``k`` under full illumination.
     """

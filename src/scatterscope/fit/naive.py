@@ -7,7 +7,8 @@ from scipy import optimize
 
 from ..medium import bounce_weights
 from .objective import fit_weights
-from .uncertainty import G_BOUND, Estimate
+from .parameters import G
+from .uncertainty import Estimate
 
 
 def fit_naive(single, multiple, sigma_t, model, weights=None):
@@ -35,7 +36,7 @@ def fit_naive(single, multiple, sigma_t, model, weights=None):
                                      options={"xatol": 1e-6 * sigma_t})
         return float(r.fun), float(r.x), a
 
-    best = optimize.minimize_scalar(lambda g: inner(g)[0], bounds=(-0.9, G_BOUND), method="bounded",
+    best = optimize.minimize_scalar(lambda g: inner(g)[0], bounds=(G.start_range[0], G.upper), method="bounded",
                                     options={"xatol": 1e-3})
     fun, sigma_s, a = inner(best.x)
     n = int(np.count_nonzero(wm))

@@ -77,7 +77,7 @@ class Objective:
             single, multiple = binned
         self.data = (single, multiple)
 
-    def weigh_by_model(self, sigma_t, g, sigma_s, blur):
+    def weigh_by_model(self, sigma_t, sigma_s, g, blur):
         """Make the weights from the model at these parameters (its best ``c``) instead of from the data.
 
         Weights ``1 / (|I| + floor)^2`` made from noisy data are largest
@@ -89,10 +89,10 @@ class Objective:
         stripes, made of the multiple orders' noise) a block counts as
         little as it says. Returns that ``c``.
         """
-        c = self.at(sigma_t, g, sigma_s, blur)[0]
-        modelled = self.modelled(sigma_t, g, sigma_s, blur)
+        c = self.at(sigma_t, sigma_s, g, blur)[0]
+        modelled = self.modelled(sigma_t, sigma_s, g, blur)
         spread = [None if v is None else np.array(v, float) for v in self.spread]
-        batches = self.batch_modelled(sigma_t, g, sigma_s, blur)
+        batches = self.batch_modelled(sigma_t, sigma_s, g, blur)
         if batches is not None:  # the model's own noise: the variance of the mean of its batches
             noise = [c * c * np.var(b, axis=0, ddof=1) / len(b) for b in batches]
             spread = [n if v is None else v + n for v, n in zip(spread, noise)]
@@ -100,7 +100,7 @@ class Objective:
                              for w, m, v in zip(self.weights, modelled, spread))
         return c
 
-    def batch_modelled(self, sigma_t, g, sigma_s, blur):
+    def batch_modelled(self, sigma_t, sigma_s, g, blur):
         """``modelled`` of each of a Monte Carlo model's batches, ``(B, ...)`` per part; ``None`` for a
         deterministic model or a separation that is not linear (their mean is then not ``modelled``)."""
         if not hasattr(self.model, "batch_pattern_images") or self.model.estimator != "fit":
@@ -121,15 +121,15 @@ class Objective:
         return [np.stack([b.mean(im[..., j]) for j in range(im.shape[-1])], axis=-1) if im.ndim == 3 else b.mean(im)
                 for b, im in zip(self.blocks, images)]
 
-    def modelled(self, sigma_t, g, sigma_s, blur):
-        return self.reduce(self.model.separated(sigma_t, g, sigma_s, blur))
+    def modelled(self, sigma_t, sigma_s, g, blur):
+        return self.reduce(self.model.separated(sigma_t, sigma_s, g, blur))
 
-    def at(self, sigma_t, g, sigma_s, blur):
-        return scaled_residual(self.modelled(sigma_t, g, sigma_s, blur), self.data, self.weights)
+    def at(self, sigma_t, sigma_s, g, blur):
+        return scaled_residual(self.modelled(sigma_t, sigma_s, g, blur), self.data, self.weights)
 
     def theta_residual(self, theta):
         sigma_t, sigma_s, g, c, blur = theta
-        return weighted_residual(self.modelled(sigma_t, g, sigma_s, blur), self.data, self.weights, c)
+        return weighted_residual(self.modelled(sigma_t, sigma_s, g, blur), self.data, self.weights, c)
 
 
 def relative_rms(res, objective):

@@ -9,10 +9,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .objective import weighted_residual
+from .parameters import NAMES, PARAMETERS
 
 Z95 = 1.959963984540054
-PARAMS = ("sigma_t", "sigma_s", "g", "c", "blur")
-G_BOUND = 0.95  # |g| of every fit: beyond it the HG lobe is narrower than the models' angular resolution
 
 
 @dataclass(frozen=True)
@@ -33,7 +32,7 @@ class Estimate:
     residual: float
     bounces: int
     blur: float = 0.0
-    cov: np.ndarray = field(default_factory=lambda: np.full((5, 5), np.nan))
+    cov: np.ndarray = field(default_factory=lambda: np.full((len(NAMES),) * 2, np.nan))
 
     def __repr__(self):
         return (f"Estimate(sigma_t={self.sigma_t:.5g}/px, albedo={self.albedo:.4f}, g={self.g:.4f}, c={self.c:.5g}, "
@@ -49,11 +48,12 @@ class Estimate:
 
     def bounds(self, name):
         """The physical range of a parameter (``sigma_s`` and ``sigma_a`` within ``[0, sigma_t]``)."""
-        if name == "g":
-            return (-G_BOUND, G_BOUND)
         if name == "albedo":
             return (0.0, 1.0)
-        return (0.0, self.sigma_t if name in ("sigma_s", "sigma_a") else math.inf)
+        if name in ("sigma_s", "sigma_a"):
+            return (0.0, self.sigma_t)
+        p = PARAMETERS[NAMES.index(name)]
+        return (p.lower, p.upper)
 
     def at_bound(self, name, tol=1e-3):
         """Whether the estimate of ``name`` lies on (within ``tol``, relative to its range or value) a bound."""
@@ -63,7 +63,7 @@ class Estimate:
         return bool(value - lo <= tol * span or hi - value <= tol * span)
 
     def interval(self, name):
-        """95 % interval of a parameter of ``PARAMS``, ``sigma_a`` or ``albedo`` (delta method), within its ``bounds``.
+        """95 % interval of a parameter of ``NAMES``, ``sigma_a`` or ``albedo`` (delta method), within its ``bounds``.
 
         An estimate on a bound (``at_bound``) gets the one-sided part inside the range: the delta method's
         symmetric interval would cross the bound.
@@ -73,9 +73,9 @@ class Estimate:
         return (max(lo, bottom), min(hi, top))
 
     def _symmetric(self, name):
-        grad = np.zeros(5)
-        if name in PARAMS:
-            grad[PARAMS.index(name)] = 1.0
+        grad = np.zeros(len(NAMES))
+        if name in NAMES:
+            grad[NAMES.index(name)] = 1.0
         elif name == "sigma_a":
             grad[:2] = 1.0, -1.0
         else:
