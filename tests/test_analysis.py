@@ -36,13 +36,14 @@ NAIVE = {1: (-0.005, -0.140, 0.058), 4: (-0.055, -0.547, 0.206), 8: (-0.152, -0.
 @pytest.mark.parametrize("width", [1, 4, 8])  # 2 px lies between; its numbers stay above
 def test_corrected_fit_removes_the_separation_bias(tmp_path, width):
     cap = read_capture(simulate(tmp_path, "cap", "--width", str(width), "--shifts", str(2 * width), *IDEAL))
-    ch = analyze(cap, estimator="minmax").channels[0]
-    est, naive = ch.estimate, ch.naive
-    assert est.sigma_t == pytest.approx(0.25, rel=1e-3)
+    result = analyze(cap, estimator="minmax")
+    est, naive = result.channels[0].estimate, result.channels[0].naive
+    assert result.unit == "1/mm" and est.unit == naive.unit == "1/mm" and result.pixel_size == 0.5
+    assert est.sigma_t == pytest.approx(TRUTH["sigma_t"], rel=1e-3)  # the API in the capture's unit, as its files
     assert est.albedo == pytest.approx(0.8, rel=1e-3)
     assert est.g == pytest.approx(0.3, abs=2e-3)
     want = NAIVE[width]
-    assert naive.sigma_t / 0.25 - 1 == pytest.approx(want[0], abs=0.01)
+    assert naive.sigma_t / TRUTH["sigma_t"] - 1 == pytest.approx(want[0], abs=0.01)
     assert naive.albedo / 0.8 - 1 == pytest.approx(want[1], abs=0.03)
     assert naive.g - 0.3 == pytest.approx(want[2], abs=0.03)
 
@@ -199,8 +200,7 @@ def test_intervals_hold_the_truth_as_often_as_they_claim(tmp_path):
         rows.append(result.channels[0].estimate)
     assert len(repr(result)) < 200 and repr(result).startswith("Result(plane model, fit separation: sigma_t=")
     assert f"albedo={rows[-1].albedo:.4f}" in repr(result) and len(repr(result.channels[0])) < 300
-    truth = {"sigma_t": 0.25, "albedo": 0.8, "g": 0.3}  # 1/px
-    for name, value in truth.items():
+    for name, value in TRUTH.items():
         inside = sum(lo <= value <= hi for lo, hi in (e.interval(name) for e in rows))
         assert inside >= 2, (name, [e.interval(name) for e in rows])
         rms = math.sqrt(np.mean([(getattr(e, name) - value) ** 2 for e in rows]))

@@ -156,7 +156,7 @@ def test_a_scheduler_and_workers_started_as_their_own_processes(captures, tmp_pa
         assert (out / captures[0].name / "report.html").is_file() and (out / captures[0].name / "viewer.html").is_file()
         alone = read_capture(captures[0])
         ch = json.loads((out / captures[0].name / "result.json").read_text())["channels"][0]
-        assert ch["sigma_t"] == pytest.approx(analyze(alone).channels[0].estimate.sigma_t / alone.to_px(1.0), rel=1e-12)
+        assert ch["sigma_t"] == pytest.approx(analyze(alone).channels[0].estimate.sigma_t, rel=1e-12)
     finally:
         for proc in reversed(procs):
             proc.terminate()

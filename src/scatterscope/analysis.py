@@ -4,8 +4,9 @@
 channel the corrected estimate (the forward model of the separation fitted
 to it), the paper's naive estimate beside it, the attenuation fit of
 Eq. (9), and the decomposition of Eq. (11) into bounce images and light
-fields for the fitted medium. Coefficients are 1/px inside; ``Result``
-converts to the capture's unit.
+fields for the fitted medium. Coefficients are 1/px inside the fit; every
+coefficient of a ``Result`` is in the capture's unit (1/mm when it gives a
+pixel size, else 1/px), which ``Result.unit`` names.
 """
 
 from __future__ import annotations
@@ -44,9 +45,9 @@ class ChannelResult:
     Attributes
     ----------
     estimate, naive : Estimate
-        Corrected (main) and the paper's Eqs. (9)-(10) on the separated images; 1/px.
+        Corrected (main) and the paper's Eqs. (9)-(10) on the separated images, in the capture's unit.
     attenuation : Attenuation
-        Eq. (9) on ``I1``.
+        Eq. (9) on ``I1``, in the capture's unit.
     single, multiple : ndarray
         The separated ``I1`` and ``IM`` (camera frame, NaN where masked).
     bounces : Bounces or SlabBounces
@@ -54,16 +55,19 @@ class ChannelResult:
     diagnostics : list of str
         What was doubtful (empty when all checks passed).
     landscape : (g, sigma_s, misfit)
-        The corrected misfit around the estimate (``fit.landscape``), 1/px.
+        The corrected misfit around the estimate (``fit.landscape``), ``sigma_s`` in the capture's unit.
     candidates : (g, S, M)
         For the viewer: candidate ``g`` around the estimate and, for each,
         every bounce's share of the modelled separation
         (``fit.separated_components``), float32 ``(n_g, K, rows, cols)``.
     compared : dict
         ``{model: Estimate}``: the same corrected fit with another forward
-        model, for comparison (the plane beside the slab).
+        model, for comparison (the plane beside the slab), in the capture's unit.
     weights : (ndarray, ndarray)
         The fit's weights of ``single`` and ``multiple`` (``fit.fit_weights``, with the separation's noise).
+    pixel_size : float
+        A pixel's length in the unit's length (mm for 1/mm; 1 for 1/px): ``bounces`` and ``candidates``
+        are the models', in px.
     """
 
     estimate: object
@@ -77,11 +81,25 @@ class ChannelResult:
     candidates: tuple = ()
     compared: dict = field(default_factory=dict)
     weights: tuple = ()
+    pixel_size: float = 1.0
 
     def bounce_images(self):
         """Per-bounce images ``c sigma_s^k I_k^(g)`` in the capture's units, (K, rows, cols) (Eq. 11)."""
         e = self.estimate
-        return e.c * self.bounces.geometry.embed(self.bounces.images(e.sigma_s))
+        return e.c * self.bounces.geometry.embed(self.bounces.images(self.sigma_s_px))
+
+    @property
+    def sigma_s_px(self):
+        """The estimate's ``sigma_s`` in 1/px, the models' unit."""
+        return self.estimate.sigma_s * self.pixel_size
+
+    def in_unit(self, pixel_size, unit):
+        """This channel (fitted in 1/px) with its coefficients per ``unit``, a pixel ``pixel_size`` long in it."""
+        g, sigma_s, misfit = self.landscape
+        return replace(self, estimate=self.estimate.in_unit(pixel_size, unit), naive=self.naive.in_unit(pixel_size, unit),
+                       attenuation=self.attenuation.in_unit(pixel_size, unit), landscape=(g, sigma_s / pixel_size, misfit),
+                       compared={k: e.in_unit(pixel_size, unit) for k, e in self.compared.items()},
+                       pixel_size=float(pixel_size))
 
     def __repr__(self):
         return f"ChannelResult(estimate={self.estimate!r}, diagnostics={len(self.diagnostics)})"
@@ -94,9 +112,11 @@ class Result:
     Attributes
     ----------
     channels : list of ChannelResult
+        Coefficients in ``unit``.
     unit : {"1/mm", "1/px"}
-    px_per_unit : float
-        ``coefficient [1/px] = coefficient [unit] * px_per_unit`` (the pixel size in mm, or 1).
+        The capture's: 1/mm when it gives a pixel size.
+    pixel_size : float
+        A pixel's length in the unit's length, mm (1 for 1/px): ``coefficient [1/px] = coefficient [unit] * pixel_size``.
     estimator : str
         The separation estimator used.
     seconds : dict
@@ -106,14 +126,14 @@ class Result:
 
     channels: list
     unit: str
-    px_per_unit: float
+    pixel_size: float
     estimator: str
     seconds: dict
     model: str = "plane"
 
     def __repr__(self):
         def channel(e):
-            return (f"sigma_t={e.sigma_t / self.px_per_unit:.4g} {self.unit}, albedo={e.albedo:.4f}, g={e.g:.4f}")
+            return f"sigma_t={e.sigma_t:.4g} {self.unit}, albedo={e.albedo:.4f}, g={e.g:.4f}"
         return (f"Result({self.model} model, {self.estimator} separation: "
                 + "; ".join(channel(ch.estimate) for ch in self.channels) + ")")
 
@@ -314,4 +334,6 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
                                  0.0 if capture.dtype.kind == "f" else 1.0, strict, report, model, slab, seconds,
                                  compare))
     progress(1.0, "done")
-    return Result(channels, capture.unit, capture.to_px(1.0), estimator, seconds, model)
+    pixel_size = capture.to_px(1.0)
+    return Result([ch.in_unit(pixel_size, capture.unit) for ch in channels], capture.unit, pixel_size, estimator, seconds,
+                  model)

@@ -16,17 +16,11 @@ _COEFFICIENTS = {"sigma_t", "sigma_s", "sigma_a"}
 __all__ = ["RESULT_FORMAT", "result_record", "presets_record", "summary_text", "build_report"]
 
 
-def _in_unit(name, value, px_per_unit):
-    """A coefficient from 1/px to the result's unit; other parameters unchanged."""
-    return value / px_per_unit if name in _COEFFICIENTS else value
-
-
-def _estimate_record(estimate, px_per_unit, intervals=True):
-    out = {name: _in_unit(name, getattr(estimate, name), px_per_unit) for name in PARAMETERS}
+def _estimate_record(estimate, intervals=True):
+    out = {name: getattr(estimate, name) for name in PARAMETERS}
     out["c"] = estimate.c
     if intervals:
-        out["intervals_95"] = {name: [_in_unit(name, v, px_per_unit) for v in estimate.interval(name)]
-                               for name in PARAMETERS + ("c",)}
+        out["intervals_95"] = {name: list(estimate.interval(name)) for name in PARAMETERS + ("c",)}
         out["at_bound"] = [name for name in PARAMETERS if estimate.at_bound(name)]
     out["residual"] = estimate.residual
     return out
@@ -67,20 +61,19 @@ def result_record(result, capture):
         att = ch.attenuation
         channels.append({
             "channel": k,
-            **_estimate_record(ch.estimate, result.px_per_unit),
+            **_estimate_record(ch.estimate),
             "bounces": ch.estimate.bounces,
             "projector_blur_px": ch.estimate.blur, "projector_blur_px_interval_95": list(ch.estimate.interval("blur")),
             "residuals": {"fit": ch.estimate.residual, "attenuation": att.residual, "naive": ch.naive.residual},
-            "attenuation": {"sigma_t": att.sigma_t / result.px_per_unit,
-                            "interval_95": [v / result.px_per_unit for v in att.sigma_t_ci],
+            "attenuation": {"sigma_t": att.sigma_t, "interval_95": list(att.sigma_t_ci),
                             "c": att.c, "residual": att.residual, "pixels": int(len(att.pixels)),
                             "profile": {"distance_px": att.distance.tolist(), "mean_single": att.profile.tolist(),
                                         "pixels": att.count.tolist()}},
             "landscape": {"g": ch.landscape[0].tolist(),
-                          "sigma_s": (ch.landscape[1] / result.px_per_unit).tolist(),
+                          "sigma_s": ch.landscape[1].tolist(),
                           "relative_misfit": ch.landscape[2].tolist()},
-            "naive": _estimate_record(ch.naive, result.px_per_unit, intervals=False),
-            "compared": {name: _estimate_record(e, result.px_per_unit) for name, e in ch.compared.items()},
+            "naive": _estimate_record(ch.naive, intervals=False),
+            "compared": {name: _estimate_record(e) for name, e in ch.compared.items()},
             "single_share": _single_share(ch, geo),
             "diagnostics": list(ch.diagnostics),
         })

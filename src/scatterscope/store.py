@@ -199,7 +199,7 @@ def toml_text(mapping, comment=()):
     return "\n".join(text).lstrip("\n") + "\n"
 
 
-def write_lightfield(path, bounces, sigma_s, *, unit_scale=1.0, attrs=None):
+def write_lightfield(path, bounces, sigma_s, *, pixel_size=1.0, attrs=None):
     """Write the bounce light fields ``L_k`` of a ``Bounces`` result to HDF5.
 
     Datasets: ``L`` (bounce, theta, y, x), float32, radiance averaged over
@@ -207,6 +207,8 @@ def write_lightfield(path, bounces, sigma_s, *, unit_scale=1.0, attrs=None):
     ``x`` and ``y`` (pixel-centre coordinates of the camera image, px),
     ``bounce`` (1..K), ``images`` (bounce, y, x), and ``beam`` (fluence of ``L_0``;
     the plane model's). A slab's ``L`` is its azimuthal fluence (``SlabBounces``).
+    ``sigma_s`` is 1/px, the models' unit; attribute ``pixel_size`` is a
+    pixel's length in the length of ``attrs["unit"]`` (mm for 1/mm).
     """
     import h5py
 
@@ -233,6 +235,6 @@ def write_lightfield(path, bounces, sigma_s, *, unit_scale=1.0, attrs=None):
             f.attrs["g"], f.attrs["phase"] = bounces.phase.g, bounces.phase.variant
         else:
             f.attrs["g"], f.attrs["phase"] = bounces.g, "henyey-greenstein 3-D"
-        f.attrs["coefficient_scale_px_per_unit"] = unit_scale
+        f.attrs["pixel_size"] = pixel_size
         for key, value in (attrs or {}).items():
             f.attrs[key] = value

@@ -67,7 +67,8 @@ def _binned(a, factor, mean=np.mean):
 
 
 def viewer_arrays(channel, geometry):
-    """The viewer's data of one ``ChannelResult``, on the region binned to ``MAX_SIDE``; coefficients 1/px."""
+    """The viewer's data of one ``ChannelResult``, on the region binned to ``MAX_SIDE``; coefficients 1/px (the page
+    shows them in the capture's unit)."""
     x0, y0, x1, y1 = geometry.region
     factor = max(1, math.ceil(max(x1 - x0, y1 - y0) / MAX_SIDE))
     crop = (..., slice(y0, y1), slice(x0, x1))
@@ -79,7 +80,7 @@ def viewer_arrays(channel, geometry):
     out = {"g": np.asarray(g, float), "single_parts": _binned(single_parts[crop], factor),
            "multiple_parts": _binned(multiple_parts[crop], factor), "single": single, "multiple": multiple,
            "w_single": _binned(channel.weights[0][crop], factor), "w_multiple": _binned(channel.weights[1][crop], factor),
-           "attrs": {"sigma_t": e.sigma_t, "sigma_s": e.sigma_s, "g": e.g, "c": e.c, "bin": factor,
+           "attrs": {"sigma_t": e.sigma_t * channel.pixel_size, "sigma_s": channel.sigma_s_px, "g": e.g, "c": e.c, "bin": factor,
                      "region": list(geometry.region)}}
     fields = getattr(channel.bounces, "unit_lightfields", None)
     if fields is not None:
@@ -172,7 +173,7 @@ def build_viewer(folder):
     for data in read_viewer_data(folder / "viewer.h5"):
         channels.append({"attrs": {k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in data["attrs"].items()},
                          "arrays": {k: _packed(v) for k, v in data.items() if k != "attrs"}})
-    payload = {"unit": record["unit"], "px_per_unit": record["pixel_size_mm"] if record["unit"] == "1/mm" else 1.0,
+    payload = {"unit": record["unit"], "pixel_size": record["pixel_size_mm"] if record["unit"] == "1/mm" else 1.0,
                "model": record["model"], "capture": record["capture"],
                "estimator": record["estimator"], "channels": channels,
                "maps": {"seq": _colour_map("cividis"), "div": _colour_map("PuOr_r")}}

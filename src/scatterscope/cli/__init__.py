@@ -106,7 +106,7 @@ def _render(info, medium, args, out):
         b = render_bounces(medium, geo, bounces=args.bounces, phase=args.phase, n_angles=args.angles,
                            supersample=args.supersample, lightfields=True)
         images, noise = b.images(medium.sigma_s), None
-        write_lightfield(out / "lightfield.h5", b, medium.sigma_s, unit_scale=info.to_px(1.0),
+        write_lightfield(out / "lightfield.h5", b, medium.sigma_s, pixel_size=info.to_px(1.0),
                          attrs={"unit": info.unit, "method": "solver"})
     else:
         mc = render_mc(medium, geo, bounces=args.bounces, phase=args.phase, photons=args.photons, seed=args.seed)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import optimize
@@ -22,7 +22,7 @@ class Attenuation:
     Attributes
     ----------
     sigma_t, sigma_t_ci : float, (float, float)
-        Extinction coefficient (1/px) and its 95 % interval.
+        Extinction coefficient per ``unit`` (1/px from ``attenuation``) and its 95 % interval.
     c : float
         Scale of the exponential.
     residual : float
@@ -43,6 +43,12 @@ class Attenuation:
     count: np.ndarray
     pixels: np.ndarray
     weights: np.ndarray
+    unit: str = "1/px"
+
+    def in_unit(self, pixel_size, unit):
+        """The fit with ``sigma_t`` per ``unit`` (``Estimate.in_unit``); the profile stays in px."""
+        return replace(self, sigma_t=self.sigma_t / pixel_size, sigma_t_ci=tuple(v / pixel_size for v in self.sigma_t_ci),
+                       unit=unit)
 
 
 def _noise_floor(image, geometry):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -16,7 +16,7 @@ Z95 = 1.959963984540054
 
 @dataclass(frozen=True)
 class Estimate:
-    """Medium parameters fitted to one channel (coefficients 1/px).
+    """Medium parameters fitted to one channel (coefficients per ``unit``: 1/px inside the fit).
 
     ``cov`` is the covariance of ``(sigma_t, sigma_s, g, c, blur)`` (NaN
     where not estimated; ``blur`` is the projector's, px along the entry).
@@ -33,10 +33,18 @@ class Estimate:
     bounces: int
     blur: float = 0.0
     cov: np.ndarray = field(default_factory=lambda: np.full((len(NAMES),) * 2, np.nan))
+    unit: str = "1/px"
 
     def __repr__(self):
-        return (f"Estimate(sigma_t={self.sigma_t:.5g}/px, albedo={self.albedo:.4f}, g={self.g:.4f}, c={self.c:.5g}, "
-                f"blur={self.blur:.3g} px, residual={self.residual:.3g})")
+        return (f"Estimate(sigma_t={self.sigma_t:.5g} {self.unit}, albedo={self.albedo:.4f}, g={self.g:.4f}, "
+                f"c={self.c:.5g}, blur={self.blur:.3g} px, residual={self.residual:.3g})")
+
+    def in_unit(self, pixel_size, unit):
+        """The estimate with its coefficients (and their covariance) per ``unit``: ``pixel_size`` is a pixel's
+        length in that unit's length (mm for 1/mm). The blur stays in px."""
+        scale = np.array([1.0 / pixel_size if name in ("sigma_t", "sigma_s") else 1.0 for name in NAMES])
+        return replace(self, sigma_t=self.sigma_t / pixel_size, sigma_s=self.sigma_s / pixel_size,
+                       cov=self.cov * np.outer(scale, scale), unit=unit)
 
     @property
     def albedo(self):
