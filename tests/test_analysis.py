@@ -200,9 +200,26 @@ def test_intervals_hold_the_truth_as_often_as_they_claim(tmp_path):
         rows.append(result.channels[0].estimate)
     assert len(repr(result)) < 200 and repr(result).startswith("Result(plane model, fit separation: sigma_t=")
     assert f"albedo={rows[-1].albedo:.4f}" in repr(result) and len(repr(result.channels[0])) < 300
+    _check_fit_statistics(result)
     for name, value in TRUTH.items():
         inside = sum(lo <= value <= hi for lo, hi in (e.interval(name) for e in rows))
         assert inside >= 2, (name, [e.interval(name) for e in rows])
         rms = math.sqrt(np.mean([(getattr(e, name) - value) ** 2 for e in rows]))
         claimed = np.median([(e.interval(name)[1] - e.interval(name)[0]) / 2 / 1.96 for e in rows])
         assert 0.15 < rms / claimed < 2.15, (name, rms, claimed)
+
+
+def _check_fit_statistics(result):
+    """What lmfit's MinimizerResult carries, consistent with the estimate it describes."""
+    e = result.channels[0].estimate
+    assert e.success and e.nfev >= 3 and e.nvarys == len(e.var_names) == 5 and e.ndata > 100
+    assert e.residual == pytest.approx(math.sqrt(e.chisqr / e.ndata), rel=1e-9)
+    assert e.redchi == pytest.approx(e.chisqr / (e.ndata - e.nvarys), rel=1e-12)
+    sd = np.sqrt(np.diag(e.covar))
+    r = e.correl
+    assert r["sigma_t"]["g"] == r["g"]["sigma_t"] == pytest.approx(e.covar[0, 2] / sd[0] / sd[2], rel=1e-9)
+    assert all(-1.0 <= v <= 1.0 for row in r.values() for v in row.values())
+    report = result.fit_report()
+    half = (e.interval("sigma_t")[1] - e.interval("sigma_t")[0]) / 2
+    assert f"# data points      = {e.ndata}" in report and f"+/- {half:.4g}" in report and "1/mm" in report
+    assert "C(sigma_t, g) = " in report and result._repr_html_().count("<tr>") == 4

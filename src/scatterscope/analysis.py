@@ -137,6 +137,28 @@ class Result:
         return (f"Result({self.model} model, {self.estimator} separation: "
                 + "; ".join(channel(ch.estimate) for ch in self.channels) + ")")
 
+    def _names(self):
+        return "RGB" if len(self.channels) == 3 else [str(c) for c in range(len(self.channels))]
+
+    def fit_report(self, min_correl=0.1):
+        """lmfit's report of each channel's corrected fit (``Estimate.fit_report``), coefficients in ``unit``."""
+        return "\n\n".join(f"[[Channel {name}]] {self.model} model, {self.estimator} separation, {self.unit}\n"
+                             + ch.estimate.fit_report(min_correl) for name, ch in zip(self._names(), self.channels))
+
+    def _repr_html_(self):
+        head = "".join(f"<th>{name}</th>" for name in self._names())
+        rows = ""
+        for label, get in ((f"sigma_t ({self.unit})", lambda e: e.sigma_t), ("albedo", lambda e: e.albedo),
+                           ("g", lambda e: e.g)):
+            cells = ""
+            for ch in self.channels:
+                name = label.split()[0]
+                lo, hi = ch.estimate.interval(name)
+                cells += f"<td>{get(ch.estimate):.4g} [{lo:.4g}, {hi:.4g}]</td>"
+            rows += f"<tr><td>{label}</td>{cells}</tr>"
+        return (f"<table><caption>scatterscope: {self.model} model, {self.estimator} separation, 95 % intervals"
+                f"</caption><tr><th></th>{head}</tr>{rows}</table>")
+
 
 # the corrected fit compares means over blocks of this many px a side (fit.objective.Objective): a render's or a
 # camera's noise is heavy-tailed in the dim pixels, and per-pixel weights then favour the low ones

@@ -22,6 +22,9 @@ def _estimate_record(estimate, intervals=True):
     if intervals:
         out["intervals_95"] = {name: list(estimate.interval(name)) for name in PARAMETERS + ("c",)}
         out["at_bound"] = [name for name in PARAMETERS if estimate.at_bound(name)]
+        out["fit"] = {"method": estimate.method, "success": estimate.success, "message": estimate.message,
+                      "nfev": estimate.nfev, "ndata": estimate.ndata, "nvarys": estimate.nvarys,
+                      "chisqr": estimate.chisqr, "redchi": estimate.redchi, "correlation": estimate.correl}
     out["residual"] = estimate.residual
     return out
 

@@ -21,11 +21,11 @@ Lengths are pixels and coefficients 1/px throughout; images are camera frames.
 from .attenuation import AnalysisError, Attenuation, attenuation
 from .calibration import entry_pixels, estimate_blur
 from .corrected import fit_corrected, landscape
+from .estimate import Estimate
 from .models import CaptureModel, SlabCaptureModel, separated_components
 from .naive import fit_naive
 from .objective import MODEL_ERROR, fit_weights
 from .parameters import NAMES, PARAMETERS, Parameter
-from .uncertainty import Estimate
 
 __all__ = ["AnalysisError", "Attenuation", "Estimate", "CaptureModel", "SlabCaptureModel", "attenuation", "fit_naive",
            "fit_corrected", "fit_weights", "estimate_blur", "entry_pixels", "landscape", "separated_components",

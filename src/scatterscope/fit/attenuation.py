@@ -8,7 +8,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import optimize
 
-from .uncertainty import Z95, iid_covariance
+from .estimate import Z95
+from .uncertainty import iid_covariance
 
 
 class AnalysisError(ValueError):

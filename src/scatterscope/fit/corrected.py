@@ -7,10 +7,11 @@ import math
 import numpy as np
 from scipy import optimize
 
+from .estimate import Estimate
 from .jacobian import jacobian, slope_jacobian
-from .objective import Objective, relative_rms
+from .objective import Objective, data_points, relative_rms
 from .parameters import NAMES, G, bounded
-from .uncertainty import Estimate, inverse_normal, model_noise, residual_covariance
+from .uncertainty import inverse_normal, model_noise, residual_covariance
 
 
 def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, search_blur=False, search=None,
@@ -55,8 +56,8 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     objective = dict(weights=weights, variances=variances, block=block)
     search = search or model
     free_blur = search_blur or (fit_blur and getattr(model, "search_blur", False))
-    sigma_t, sigma_s, g, blur = _search(Objective(search, single, multiple, blur, **objective), start, free_blur,
-                                        scan=search_blur and free_blur)
+    coarse = Objective(search, single, multiple, blur, **objective)
+    sigma_t, sigma_s, g, blur = _search(coarse, start, free_blur, scan=search_blur and free_blur)
     if hasattr(model, "anchor") and model is not search:
         model.anchor(sigma_t, g)
     if progress:
@@ -64,15 +65,19 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     fine = Objective(model, single, multiple, blur, **objective)
     theta = np.array([sigma_t, sigma_s, g, fine.weigh_by_model(sigma_t, sigma_s, g, blur), blur])
     if model is not search and hasattr(model, "anchor") and model.estimator == "fit":
-        theta, jac, res = _anchored_gauss_newton(fine, theta, fit_blur)
+        theta, jac, res, ending = _anchored_gauss_newton(fine, theta, fit_blur)
+        method = "trust-region search (SciPy least_squares, trf) on the search model, then Gauss-Newton anchored anew at each step"
     else:  # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
-        theta, jac, res = _gauss_newton(fine, theta, fit_blur, steps=0 if model is search else 3)
+        theta, jac, res, ending = _gauss_newton(fine, theta, fit_blur, steps=0 if model is search else 3)
+        method = "trust-region search (SciPy least_squares, trf), then Gauss-Newton"
     cov = np.full((len(NAMES),) * 2, np.nan)
     cov[:jac.shape[1], :jac.shape[1]] = residual_covariance(jac, res, fine.shapes)
     noise = model_noise(fine, theta, jac)
     if noise is not None:
         cov[:jac.shape[1], :jac.shape[1]] += noise
-    return Estimate(*(float(v) for v in theta[:4]), relative_rms(res, fine), model.bounces, float(theta[4]), cov)
+    return Estimate(*(float(v) for v in theta[:4]), relative_rms(res, fine), model.bounces, float(theta[4]), cov,
+                    method=method, success=ending[0], message=ending[1], nfev=coarse.evaluations + fine.evaluations,
+                    ndata=data_points(fine), nvarys=jac.shape[1], chisqr=float(res @ res))
 
 
 def _search(coarse, start, search_blur, moves=3, scan=False):
@@ -157,10 +162,12 @@ def _trust_region_search(objective, x, fit_blur):
 def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
     """Gauss-Newton steps from ``theta`` while they lower the misfit by ``rtol``.
 
-    Returns the parameters, the Jacobian at the last linearisation point and the residual.
+    Returns the parameters, the Jacobian at the last linearisation point, the residual and ``(success, message)``.
     """
     jac, res = jacobian(objective, theta, fit_blur)
-    for _ in range(steps):
+    if steps == 0:
+        return theta, jac, res, (True, "the search's own model: no steps after the search")
+    for taken in range(steps):
         step = np.linalg.lstsq(jac, -res, rcond=None)[0]
         trial = bounded(theta + np.append(step, [0.0] * (len(NAMES) - step.size)))
         trial[3] = objective.at(trial[0], trial[1], trial[2], trial[4])[0]
@@ -168,10 +175,10 @@ def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
         if float(trial_res @ trial_res) >= (1.0 - rtol) * float(res @ res):
             if float(trial_res @ trial_res) < float(res @ res):
                 theta, res = trial, trial_res
-            break
+            return theta, jac, res, (True, f"the misfit fell by less than {rtol:g} after {taken} steps")
         theta = trial
         jac, res = jacobian(objective, theta, fit_blur)
-    return theta, jac, res
+    return theta, jac, res, (False, f"the misfit still fell by over {rtol:g} at the last of {steps} steps")
 
 
 def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(0.2, 0.1, 0.2)):
@@ -192,25 +199,30 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(
     (a step that short, made from a gradient with no pull, needs no trace
     of its own), or at the ``steps``-th anchor.
 
-    Returns the parameters, and the Jacobian and the residual (all the photons) at the last anchor.
+    Returns the parameters, the Jacobian and the residual (all the photons) at the last anchor, and
+    ``(success, message)``.
     """
     model, free = objective.model, 5 if fit_blur else 4
     for count in range(1, steps + 1):
         model.anchor(theta[0], theta[2])
         halves = model.pattern_slopes(theta[0], theta[2], theta[4], halves=True)
+        objective.evaluations += 1
         (jac_a, res_a), (jac_b, res_b) = (slope_jacobian(objective, theta, fit_blur, h) for h in halves)
         jac, res = (jac_a + jac_b) / 2, (res_a + res_b) / 2
         normal = inverse_normal(jac)
         step = -normal @ (jac_a.T @ res_b + jac_b.T @ res_a) / 2
         noise = normal @ (jac_a.T @ res_b - jac_b.T @ res_a) / 2
         spread = np.sqrt(np.diag(normal) * float(res @ res) / max(res.size - free, 1))
-        last = count == steps or np.all(np.abs(step) <= tol * spread + np.abs(noise))
+        converged = bool(np.all(np.abs(step) <= tol * spread + np.abs(noise)))
+        last = count == steps or converged
         albedo = theta[1] / theta[0]
         moves = np.array([step[0] / theta[0], (step[1] - albedo * step[0]) / theta[0], step[2]])
         step *= min(1.0, *(r / max(abs(m), 1e-300) for r, m in zip(reach, moves)))
         theta = bounded(theta + np.append(step, [0.0] * (len(NAMES) - free)))
         if last:
-            return theta, jac, res
+            return theta, jac, res, (converged, f"every step within {tol:g} of its standard error plus its noise at "
+                                     f"anchor {count}" if converged else f"stopped at anchor {steps}, the steps "
+                                     "still longer than the noise allows")
 
 
 def landscape(single, multiple, model, estimate, n_g=9, n_s=21, weights=None, variances=(None, None), block=1):

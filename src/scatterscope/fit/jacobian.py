@@ -50,7 +50,9 @@ def slope_jacobian(objective, theta, fit_blur, slopes=None):
     """
     sigma_t, sigma_s, g, c, blur = theta
     model = objective.model
-    slopes = model.pattern_slopes(sigma_t, g, blur) if slopes is None else slopes
+    if slopes is None:
+        objective.evaluations += 1
+        slopes = model.pattern_slopes(sigma_t, g, blur)
     k = np.arange(1, slopes.shape[2] + 1)
     w, dw = bounce_weights(sigma_s, k.size), k * sigma_s ** (k - 1.0)
     # channels: the value, d/dsigma_t, d/dsigma_s, d/dg, d/dblur

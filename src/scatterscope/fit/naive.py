@@ -6,9 +6,9 @@ import numpy as np
 from scipy import optimize
 
 from ..medium import bounce_weights
+from .estimate import Estimate
 from .objective import fit_weights
 from .parameters import G
-from .uncertainty import Estimate
 
 
 def fit_naive(single, multiple, sigma_t, model, weights=None):
@@ -40,4 +40,7 @@ def fit_naive(single, multiple, sigma_t, model, weights=None):
                                     options={"xatol": 1e-3})
     fun, sigma_s, a = inner(best.x)
     n = int(np.count_nonzero(wm))
-    return Estimate(float(sigma_t), sigma_s, float(best.x), a / sigma_s, float(np.sqrt(fun / max(n, 1))), model.bounces)
+    return Estimate(float(sigma_t), sigma_s, float(best.x), a / sigma_s, float(np.sqrt(fun / max(n, 1))), model.bounces,
+                    method="the paper's Eq. (10): bounded Brent search over g, sigma_s inside, sigma_t of Eq. (9)",
+                    success=bool(best.success), message=str(best.message), nfev=len(cache), ndata=n, nvarys=3,
+                    chisqr=fun)

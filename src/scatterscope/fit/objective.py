@@ -76,6 +76,7 @@ class Objective:
                                  for b, d, v in zip(self.blocks, binned, self.spread))
             single, multiple = binned
         self.data = (single, multiple)
+        self.evaluations = 0  # of the model: the fit's nfev
 
     def weigh_by_model(self, sigma_t, sigma_s, g, blur):
         """Make the weights from the model at these parameters (its best ``c``) instead of from the data.
@@ -122,6 +123,7 @@ class Objective:
                 for b, im in zip(self.blocks, images)]
 
     def modelled(self, sigma_t, sigma_s, g, blur):
+        self.evaluations += 1
         return self.reduce(self.model.separated(sigma_t, sigma_s, g, blur))
 
     def at(self, sigma_t, sigma_s, g, blur):
@@ -132,7 +134,11 @@ class Objective:
         return weighted_residual(self.modelled(sigma_t, sigma_s, g, blur), self.data, self.weights, c)
 
 
+def data_points(objective):
+    """The data points with weight: pixels, or blocks."""
+    return sum(int(np.count_nonzero(w)) for w in objective.weights)
+
+
 def relative_rms(res, objective):
     """RMS of the weighted residual, per unit weight: a relative misfit."""
-    n = sum(int(np.count_nonzero(w)) for w in objective.weights)
-    return float(np.sqrt(res @ res / max(n, 1)))
+    return float(np.sqrt(res @ res / max(data_points(objective), 1)))

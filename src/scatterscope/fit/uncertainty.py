@@ -1,97 +1,12 @@
-"""The estimate and its intervals: the covariance of the residuals (spatial, HAC), the model's own noise."""
+"""The covariance of an estimate: the residuals' (spatial, HAC), the model's own noise."""
 
 from __future__ import annotations
 
-import math
 import warnings
-from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .objective import weighted_residual
-from .parameters import NAMES, PARAMETERS
-
-Z95 = 1.959963984540054
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """Medium parameters fitted to one channel (coefficients per ``unit``: 1/px inside the fit).
-
-    ``cov`` is the covariance of ``(sigma_t, sigma_s, g, c, blur)`` (NaN
-    where not estimated; ``blur`` is the projector's, px along the entry).
-    ``fit_corrected`` makes it the sandwich covariance of the spatially
-    correlated residuals (``spatial_covariance``) plus, for a Monte Carlo
-    model, its own noise (``model_noise``).
-    """
-
-    sigma_t: float
-    sigma_s: float
-    g: float
-    c: float
-    residual: float
-    bounces: int
-    blur: float = 0.0
-    cov: np.ndarray = field(default_factory=lambda: np.full((len(NAMES),) * 2, np.nan))
-    unit: str = "1/px"
-
-    def __repr__(self):
-        return (f"Estimate(sigma_t={self.sigma_t:.5g} {self.unit}, albedo={self.albedo:.4f}, g={self.g:.4f}, "
-                f"c={self.c:.5g}, blur={self.blur:.3g} px, residual={self.residual:.3g})")
-
-    def in_unit(self, pixel_size, unit):
-        """The estimate with its coefficients (and their covariance) per ``unit``: ``pixel_size`` is a pixel's
-        length in that unit's length (mm for 1/mm). The blur stays in px."""
-        scale = np.array([1.0 / pixel_size if name in ("sigma_t", "sigma_s") else 1.0 for name in NAMES])
-        return replace(self, sigma_t=self.sigma_t / pixel_size, sigma_s=self.sigma_s / pixel_size,
-                       cov=self.cov * np.outer(scale, scale), unit=unit)
-
-    @property
-    def albedo(self):
-        return self.sigma_s / self.sigma_t
-
-    @property
-    def sigma_a(self):
-        return self.sigma_t - self.sigma_s
-
-    def bounds(self, name):
-        """The physical range of a parameter (``sigma_s`` and ``sigma_a`` within ``[0, sigma_t]``)."""
-        if name == "albedo":
-            return (0.0, 1.0)
-        if name in ("sigma_s", "sigma_a"):
-            return (0.0, self.sigma_t)
-        p = PARAMETERS[NAMES.index(name)]
-        return (p.lower, p.upper)
-
-    def at_bound(self, name, tol=1e-3):
-        """Whether the estimate of ``name`` lies on (within ``tol``, relative to its range or value) a bound."""
-        lo, hi = self.bounds(name)
-        value = getattr(self, name)
-        span = hi - lo if math.isfinite(hi) else max(abs(value), 1e-300)
-        return bool(value - lo <= tol * span or hi - value <= tol * span)
-
-    def interval(self, name):
-        """95 % interval of a parameter of ``NAMES``, ``sigma_a`` or ``albedo`` (delta method), within its ``bounds``.
-
-        An estimate on a bound (``at_bound``) gets the one-sided part inside the range: the delta method's
-        symmetric interval would cross the bound.
-        """
-        lo, hi = self._symmetric(name)
-        bottom, top = self.bounds(name)
-        return (max(lo, bottom), min(hi, top))
-
-    def _symmetric(self, name):
-        grad = np.zeros(len(NAMES))
-        if name in NAMES:
-            grad[NAMES.index(name)] = 1.0
-        elif name == "sigma_a":
-            grad[:2] = 1.0, -1.0
-        else:
-            grad[:2] = -self.sigma_s / self.sigma_t**2, 1.0 / self.sigma_t
-        used = grad != 0.0  # a parameter not estimated (NaN in cov) must not spoil the others
-        half = Z95 * math.sqrt(max(float(grad[used] @ self.cov[np.ix_(used, used)] @ grad[used]), 0.0))
-        value = getattr(self, name)
-        return (value - half, value + half)
 
 
 def inverse_normal(jac):
