@@ -52,7 +52,7 @@ def milk_analysis(tmp_path_factory):
 # end together instead of one running a long group alone at the end (longest processing time first).
 SLOW_FIRST = ("test_slab.py", "test_cli.py::test_demo", "test_mitsuba_analysis.py", "test_analysis.py::test_a_preset",
               "test_sine_analysis.py::test_analyze", "test_analysis.py::test_corrected_fit", "test_batch.py",
-              "test_analysis.py::test_intervals", "test_report.py", "test_viewer.py", "test_dilution.py", "test_init.py")
+              "test_analysis.py::test_intervals", "test_report.py", "test_viewer.py", "test_dilution.py", "test_init.py", "test_readme.py")
 
 
 def pytest_collection_modifyitems(items):

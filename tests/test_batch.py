@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -37,6 +38,27 @@ def captures(tmp_path_factory):
     return folders[:3] + [bad] + folders[3:]
 
 
+def _h5_difference(a, b):
+    """Which datasets and attributes of two HDF5 files differ (for a failure's message)."""
+    if a.suffix != ".h5":
+        return a.name
+    import h5py
+
+    found = []
+    with h5py.File(a) as fa, h5py.File(b) as fb:
+        def visit(name, item):
+            other = fb.get(name)
+            if other is None:
+                found.append(f"{name} missing")
+                return
+            if isinstance(item, h5py.Dataset) and not np.array_equal(item[()], other[()]):
+                found.append(f"{name}: max difference {np.max(np.abs(item[()] - other[()]))}")
+            found.extend(f"{name}.{k}: {v!r} != {other.attrs.get(k)!r}" for k, v in item.attrs.items()
+                         if not np.array_equal(v, other.attrs.get(k)))
+        fa.visititems(visit)
+    return f"{a.name}: " + ("; ".join(found) or "the same values, other bytes")
+
+
 def without_timings(record):
     record.pop("seconds")
     return record
@@ -64,7 +86,7 @@ def test_a_local_cluster_gives_what_analyze_gives_alone_and_a_bad_capture_fails_
     assert main(["analyze", str(first), "--no-report", "--out", str(alone)]) == 0
     assert sorted(p.name for p in alone.rglob("*")) == sorted(p.name for p in (out / first.name).rglob("*"))
     for name in ("single.tiff", "bounce_3.tiff", "viewer.h5"):
-        assert (alone / name).read_bytes() == (out / first.name / name).read_bytes()
+        assert (alone / name).read_bytes() == (out / first.name / name).read_bytes(), _h5_difference(alone / name, out / first.name / name)
     for cap in (captures[0], captures[1], captures[5]):  # the first, the second and the last of the good ones
         ours = json.loads((out / cap.name / "result.json").read_text())
         if cap == first:
