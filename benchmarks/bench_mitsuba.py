@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 
-from scatterscope import Geometry
+from scatterscope import Geometry, Medium
 from scatterscope.transport.slab import Slab, render_slab
 
 BAND = (slice(10, 50), slice(0, 20))
@@ -88,7 +88,7 @@ def mitsuba_bounces(mi, spp, seed):
 
 def ours(photons, seed=0):
     start = time.perf_counter()
-    b = render_slab(SIGMA_T / 2, GEO, SLAB, g=G, bounces=6, photons=photons, seed=seed)
+    b = render_slab(Medium(SIGMA_T / 2, 1.0, G), GEO, slab=SLAB, bounces=6, photons=photons, seed=seed)
     seconds = time.perf_counter() - start
     return b.images(ALBEDO * SIGMA_T / 2), b.stderr(ALBEDO * SIGMA_T / 2), seconds
 

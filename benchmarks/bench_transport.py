@@ -78,12 +78,12 @@ class _NoLimit:
         return nullcontext()
 
 
-def mc_case(estimator, photons=4_000_000):
+def mc_case(tally, photons=4_000_000):
     geo = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), 0.0)
     m = Medium(0.25, 0.8, 0.4)
-    render_mc(m, geo, bounces=8, photons=10_000, estimator=estimator)  # compile
+    render_mc(m, geo, bounces=8, photons=10_000, tally=tally)  # compile
     rates = [(r.collisions / r.seconds) for r in
-             (render_mc(m, geo, bounces=8, photons=photons, seed=s, estimator=estimator) for s in range(5))]
+             (render_mc(m, geo, bounces=8, photons=photons, seed=s, tally=tally) for s in range(5))]
     return statistics.median(rates)
 
 
@@ -101,7 +101,7 @@ def main():
         t, base = render_case(size, ss, na)
         print(f"| {size[0]} x {size[1]}, supersample {ss}, {na} angles | {t * 1e3:.0f} | {base * 1e3:.0f} | {base / t:.2f} |")
     print()
-    print("| Monte Carlo estimator | collisions per second (median of 5) |")
+    print("| Monte Carlo tally | collisions per second (median of 5) |")
     print("|---|---|")
     for est in ("collision", "track"):
         print(f"| {est} | {mc_case(est) / 1e6:.1f} M |")

@@ -212,8 +212,9 @@ def test_intervals_hold_the_truth_as_often_as_they_claim(tmp_path):
 def _check_fit_statistics(result):
     """What lmfit's MinimizerResult carries, consistent with the estimate it describes."""
     e = result.channels[0].estimate
-    assert e.success and e.nfev >= 3 and e.nvarys == len(e.var_names) == 5 and e.ndata > 100
-    assert e.residual == pytest.approx(math.sqrt(e.chisqr / e.ndata), rel=1e-9)
+    assert e.success and e.nfev >= 3 and e.nvarys == len(e.var_names) == 5
+    assert 50 < e.ndata <= 2 * 8 * 6  # 4 x 4-px blocks of I1 and IM over the 32 x 24 capture
+    assert e.rms_misfit == pytest.approx(math.sqrt(e.chisqr / e.ndata), rel=1e-9)
     assert e.redchi == pytest.approx(e.chisqr / (e.ndata - e.nvarys), rel=1e-12)
     sd = np.sqrt(np.diag(e.covar))
     r = e.correl

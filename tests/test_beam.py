@@ -17,7 +17,7 @@ def closed_form_i1(medium, direction_deg, shape, entry_rows=(10.0, 50.0)):
     y_corner = np.arange(ny + 1)[:, None] - tan * np.arange(nx + 1)[None, :]
     inside = (y_corner >= entry_rows[0]) & (y_corner <= entry_rows[1])
     full = inside[:-1, :-1] & inside[1:, :-1] & inside[:-1, 1:] & inside[1:, 1:]
-    img = np.broadcast_to(medium.sigma_s * PlanePhase(medium.g).camera * col, shape)
+    img = np.broadcast_to(medium.sigma_s * PlanePhase(medium.g).toward_camera * col, shape)
     return np.where(full, img, np.nan)
 
 
@@ -37,13 +37,13 @@ def test_beam_power_is_conserved_without_attenuation_limit():
     # sum of the pixel integrals of exp(-s d) over a beam that reaches the far wall
     geo = Geometry((0, 0, 30, 20), ((0.0, 5.0), (0.0, 15.0)), 0.0)
     s = 0.2
-    total = beam_fluence(geo, s).sum()
+    total = beam_fluence(Medium(s, 1.0), geo).sum()
     assert total == pytest.approx(10 * (1 - np.exp(-s * 30)) / s, rel=1e-12)
 
 
 def test_stripes_light_only_their_rows():
     geo = Geometry((0, 0, 20, 20), ((0.0, 0.0), (0.0, 16.0)), 0.0)
-    phi = beam_fluence(geo, 0.1, pattern=Pattern(4, 2))
+    phi = beam_fluence(Medium(0.1, 1.0), geo, pattern=Pattern(4, 2))
     lit_rows = np.flatnonzero(phi[:, 0] > 0)
     np.testing.assert_array_equal(lit_rows, [2, 3, 4, 5, 10, 11, 12, 13])
 
@@ -51,7 +51,7 @@ def test_stripes_light_only_their_rows():
 def test_region_offset_only_moves_the_image():
     at_origin = Geometry((0, 0, 20, 10), ((0.0, 2.0), (0.0, 8.0)), 10.0)
     offset = Geometry((7, 3, 27, 13), ((7.0, 5.0), (7.0, 11.0)), 10.0)
-    np.testing.assert_allclose(beam_fluence(offset, 0.3), beam_fluence(at_origin, 0.3), rtol=1e-12)
+    np.testing.assert_allclose(beam_fluence(Medium(0.3, 1.0), offset), beam_fluence(Medium(0.3, 1.0), at_origin), rtol=1e-12)
 
 
 def test_compiled_irradiances_match_the_pattern():

@@ -41,7 +41,7 @@ def test_solver_weighting_matches_the_monte_carlo_at_two_albedos(tank):
     # the solver renders once at sigma_s = 1 and weights the bounces (Eq. 11); the Monte Carlo weights
     # every collision by the albedo. Bounce sums agree within the solver's 3 % (docs/validation.md) plus
     # four of the Monte Carlo's standard errors, at both albedos.
-    b = render_bounces(0.25, tank, g=0.3, bounces=4)
+    b = render_bounces(Medium(0.25, 1.0, 0.3), tank, bounces=4)
     for albedo in (0.4, 0.8):
         mc = render_mc(Medium(0.25, albedo, 0.3), tank, bounces=4, photons=400_000, seed=5)
         ours, theirs = b.images(0.25 * albedo).sum(axis=(1, 2)), mc.images.sum(axis=(1, 2))
@@ -70,7 +70,7 @@ def test_lightfields_are_consistent_with_the_images(tank):
     fields = b.lightfields(0.2)
     images = b.images(0.2)
     for k in range(1, 3):
-        np.testing.assert_allclose(images[k], 0.2 * b.phase.camera * d * fields[k - 1].sum(axis=0), rtol=1e-5)
+        np.testing.assert_allclose(images[k], 0.2 * b.phase.toward_camera * d * fields[k - 1].sum(axis=0), rtol=1e-5)
     np.testing.assert_allclose(b.total_lightfield(0.2), fields.sum(axis=0), rtol=1e-5)
     # bounce 1 travels mostly along the beam for g = 0.4
     per_angle = fields[0].sum(axis=(1, 2))
@@ -79,10 +79,8 @@ def test_lightfields_are_consistent_with_the_images(tank):
 
 def test_solver_refuses_bad_arguments(tank):
     with pytest.raises(ValueError, match="bounces"):
-        render_bounces(0.2, tank, bounces=0)
-    with pytest.raises(ValueError, match="sigma_t"):
-        render_bounces(-0.2, tank)
+        render_bounces(Medium(0.2, 1.0), tank, bounces=0)
     with pytest.raises(ValueError, match="n_angles"):
-        render_bounces(0.2, tank, n_angles=4)
-    with pytest.raises(ValueError, match="estimator"):
-        render_mc(Medium(0.2, 0.5), tank, estimator="bogus")
+        render_bounces(Medium(0.2, 1.0), tank, n_angles=4)
+    with pytest.raises(ValueError, match="tally"):
+        render_mc(Medium(0.2, 0.5), tank, tally="bogus")

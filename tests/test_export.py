@@ -103,8 +103,8 @@ def test_mitsuba_renders_the_exported_medium_as_scatterscope_does(tmp_path, mi):
     single, total = (np.array(mi.render(_tank(mi, medium, depth, 1024), seed=seed))[..., 0] for depth, seed in ((2, 1), (-1, 2)))
     m = Medium(0.5 * 0.5, 0.8, 0.3)
     geo, slab = Geometry((0, 0, 40, 30), ((0.0, 5.0), (0.0, 25.0)), 0.0), Slab(8.0)
-    ours = render_slab(m.sigma_t, geo, slab, g=m.g, bounces=slab_orders(m, geo, slab, tol=1e-5, most=200),
-                       photons=500_000, seed=5).images(m.sigma_s)
+    ours = render_slab(m, geo, slab=slab, bounces=slab_orders(m, geo, slab=slab, tol=1e-5, most=200), photons=500_000,
+                       seed=5).images(m.sigma_s)
     theirs, mine = _shares(single, total), _shares(ours[0], ours.sum(axis=0))
     assert theirs[0] == pytest.approx(mine[0], rel=0.025)  # 1.50 in both; albedo 0.82: 1.58, g 0.35: 1.64, g 0.25: 1.38
     assert theirs[1] == pytest.approx(mine[1], rel=0.025)  # 1.31 near the entry

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from scatterscope import Geometry, Pattern
+from scatterscope import Geometry, Medium, Pattern
 from scatterscope.transport.paths import trace_paths
 from scatterscope.transport.slab import Slab, render_slab
 
@@ -16,8 +16,8 @@ PATTERNS = [Pattern(4.0, 0.0, blur=0.3), Pattern(4.0, 2.0), None]
 def test_reweighting_at_the_anchor_is_render_slab(index):
     # The same streams and draws: the tallies agree to the float32 rounding of the kept contributions.
     slab = Slab(8.0, (3.0, 5.0), index)
-    direct = render_slab(0.25, GEO, slab, g=0.4, bounces=9, pattern=PATTERNS, photons=40_000, tail=(4, 0.25))
-    paths = trace_paths(0.25, GEO, slab, g=0.4, bounces=9, photons=40_000, tail=(4, 0.25))
+    direct = render_slab(Medium(0.25, 1.0, 0.4), GEO, slab=slab, bounces=9, pattern=PATTERNS, photons=40_000, tail=(4, 0.25))
+    paths = trace_paths(Medium(0.25, 1.0, 0.4), GEO, slab=slab, bounces=9, photons=40_000, tail=(4, 0.25))
     images = paths.unit_images(0.25, 0.4, PATTERNS)
     for q, d in enumerate(direct):
         np.testing.assert_allclose(images[q], d.unit_images, rtol=1e-5, atol=1e-7 * d.unit_images.max())
@@ -29,9 +29,9 @@ def test_reweighting_at_the_anchor_is_render_slab(index):
 def test_reweighting_is_unbiased_away_from_the_anchor(sigma_t, g):
     # Each order's total light, reweighted from (0.25, 0.4), against an independent run at (sigma_t, g):
     # within 4 standard errors of the two combined (batch spreads), orders 2-6.
-    paths = trace_paths(0.25, GEO, SLAB, g=0.4, bounces=6, photons=400_000, seed=3)
+    paths = trace_paths(Medium(0.25, 1.0, 0.4), GEO, slab=SLAB, bounces=6, photons=400_000, seed=3)
     moved = paths.unit_images(sigma_t, g, [None], per_batch=True)[:, 0].sum(axis=(2, 3))
-    direct = render_slab(sigma_t, GEO, SLAB, g=g, bounces=6, photons=400_000, seed=11)
+    direct = render_slab(Medium(sigma_t, 1.0, g), GEO, slab=SLAB, bounces=6, photons=400_000, seed=11)
     total = direct.unit_images.sum(axis=(1, 2))
     spread = direct.unit_stderr**2
     error = np.sqrt(moved.var(axis=0, ddof=1) / len(moved) + np.array([np.sum(s) for s in spread]))
@@ -43,7 +43,7 @@ def test_reweighting_is_unbiased_away_from_the_anchor(sigma_t, g):
 def test_reweighted_images_are_smooth_in_the_parameters():
     # The paths never move, so difference quotients converge (error linear in the step) as it shrinks,
     # in sigma_t and in g; this is what lets the fit take steps of 1e-3.
-    paths = trace_paths(0.25, GEO, SLAB, g=0.4, bounces=4, photons=20_000)
+    paths = trace_paths(Medium(0.25, 1.0, 0.4), GEO, slab=SLAB, bounces=4, photons=20_000)
     pixel = paths.unit_images(0.25, 0.4, [None])[0, 1:, 12, 10]
     for axis in range(2):
         quotients = []
@@ -57,7 +57,7 @@ def test_full_illumination_reports_the_noise_it_has():
     # the standard errors of the reweighted images (from the batches of one run) against the scatter of
     # the same images over independent seeds: their mean variances agree within the sampling error of
     # 8 seeds (7 degrees of freedom per pixel, averaged over the pixels the light reaches)
-    runs = [trace_paths(0.25, GEO, SLAB, g=0.4, bounces=3, photons=20_000, seed=s).full_illumination(0.26, 0.45)
+    runs = [trace_paths(Medium(0.25, 1.0, 0.4), GEO, slab=SLAB, bounces=3, photons=20_000, seed=s).full_illumination(0.26, 0.45)
             for s in range(8)]
     images = np.stack([r.unit_images for r in runs])
     scatter = images.var(axis=0, ddof=1)
@@ -66,8 +66,8 @@ def test_full_illumination_reports_the_noise_it_has():
         lit = images[:, k].mean(axis=0) > 0.05 * images[:, k].mean(axis=0).max()
         assert scatter[k][lit].mean() / reported[k][lit].mean() == pytest.approx(1.0, abs=0.25)
     np.testing.assert_allclose(scatter[0], 0.0, atol=1e-12 * images[:, 0].max() ** 2)
-    np.testing.assert_allclose(runs[0].unit_images, trace_paths(0.25, GEO, SLAB, g=0.4, bounces=3, photons=20_000,
-                                                                seed=0).unit_images(0.26, 0.45, [None])[0], rtol=1e-12)
+    again = trace_paths(Medium(0.25, 1.0, 0.4), GEO, slab=SLAB, bounces=3, photons=20_000, seed=0)
+    np.testing.assert_allclose(runs[0].unit_images, again.unit_images(0.26, 0.45, [None])[0], rtol=1e-12)
 
 
 @pytest.mark.parametrize("block", [1, 4])
@@ -107,7 +107,7 @@ def test_block_means_skip_masked_pixels_and_keep_partial_blocks():
 
 def test_halves_are_the_two_halves_of_the_batches():
     # the fit's two independent halves: each the mean of its own batches, together the images of all photons
-    paths = trace_paths(0.25, GEO, SLAB, g=0.4, bounces=5, photons=40_000, tail=(3, 0.5))
+    paths = trace_paths(Medium(0.25, 1.0, 0.4), GEO, slab=SLAB, bounces=5, photons=40_000, tail=(3, 0.5))
     halves = paths.unit_images(0.26, 0.45, PATTERNS, slopes=True, halves=True)
     np.testing.assert_allclose(halves.mean(axis=0), paths.unit_images(0.26, 0.45, PATTERNS, slopes=True),
                                rtol=1e-10, atol=1e-14)
@@ -135,7 +135,7 @@ def test_the_final_fit_is_not_pulled_toward_its_anchor():
         target = objective.Objective(model, single, multiple, 0.3, block=4)
         model.anchor(sigma_t, start)
         c = target.weigh_by_model(sigma_t, sigma_s, start, 0.3)
-        theta, jac, res = method(target, np.array([sigma_t, sigma_s, start, c, 0.3]), False)
+        theta, jac, res, _ = method(target, np.array([sigma_t, sigma_s, start, c, 0.3]), False)
         noise = float(uncertainty.model_noise(target, theta, jac)[2, 2])
         return theta[2], np.sqrt(noise), np.sqrt(noise + uncertainty.residual_covariance(jac, res, target.shapes)[2, 2])
 

@@ -64,8 +64,8 @@ def test_sampling_table_reproduces_the_density(variant):
 
 
 def test_camera_factor_is_hg_at_ninety_degrees():
-    assert PlanePhase(0.3).camera == pytest.approx(0.91 / (4 * np.pi * 1.09**1.5))
-    assert PlanePhase(0.3, "flatland").camera == PlanePhase(0.3).camera
+    assert PlanePhase(0.3).toward_camera == pytest.approx(0.91 / (4 * np.pi * 1.09**1.5))
+    assert PlanePhase(0.3, "flatland").toward_camera == PlanePhase(0.3).toward_camera
 
 
 @pytest.mark.parametrize("bad", [1.0, -1.0, 1.5, float("nan")])

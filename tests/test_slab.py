@@ -40,7 +40,7 @@ def quadrature_single(medium, geo, slab, n=24):
 def test_single_scattering_matches_its_closed_form(direction):
     geo = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), direction)
     medium, slab = Medium(0.25, 0.8, 0.3), Slab(8.0, (3.0, 5.0))
-    exact = slab_single(medium, geo, slab)
+    exact = slab_single(medium, geo, slab=slab)
     brute = quadrature_single(medium, geo, slab)
     u, _ = geo.entry_coordinates()
     inside = geo.beam_mask() & (u > 1.5) & (u < geo.entry_length - 1.5)  # pixels the beam's edges do not cut
@@ -54,8 +54,8 @@ def test_monte_carlo_first_order_matches_the_closed_form(direction):
     # 1.00012 at 4e6 photons straight; the noise of the sum is about 3e-4.
     geo = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), direction)
     slab = Slab(8.0, (3.0, 5.0))
-    b = render_slab(0.25, geo, slab, g=0.3, bounces=1, photons=2_000_000, seed=3, exact_first=False)
-    exact = slab_single(Medium(0.25, 1.0, 0.3), geo, slab) / 0.25
+    b = render_slab(Medium(0.25, 1.0, 0.3), geo, slab=slab, bounces=1, photons=2_000_000, seed=3, exact_first=False)
+    exact = slab_single(Medium(0.25, 1.0, 0.3), geo, slab=slab) / 0.25
     band = geo.beam_mask() & (np.arange(80)[None, :] < 16)
     assert band.sum() > 400
     noise = np.sqrt((b.unit_stderr[0][band] ** 2).sum()) / exact[band].sum()
@@ -68,8 +68,8 @@ def test_mirrored_slant_gives_mirrored_orders():
     up = Geometry((0, 0, 40, 40), ((0.0, 4.0), (0.0, 20.0)), 25.0)
     down = Geometry((0, 0, 40, 40), ((0.0, 20.0), (0.0, 36.0)), -25.0)
     slab = Slab(8.0, (3.0, 5.0))
-    a = render_slab(0.25, up, slab, g=0.5, bounces=3, photons=400_000, seed=1)
-    b = render_slab(0.25, down, slab, g=0.5, bounces=3, photons=400_000, seed=2)
+    a = render_slab(Medium(0.25, 1.0, 0.5), up, slab=slab, bounces=3, photons=400_000, seed=1)
+    b = render_slab(Medium(0.25, 1.0, 0.5), down, slab=slab, bounces=3, photons=400_000, seed=2)
     np.testing.assert_allclose(a.unit_images[0], b.unit_images[0][::-1], rtol=1e-6, atol=1e-9)  # closed form
     for k in (1, 2):
         mirrored = b.unit_images[k][::-1]
@@ -87,7 +87,7 @@ def test_light_fields_agree_with_the_next_event_images():
     # (1 - exp(-sigma_t H)) / (sigma_t H) to first order, so the collision estimate of the azimuthal
     # fluence, summed over azimuth, gives the next-event image.
     sigma_t, height = 0.01, 2.0
-    b = render_slab(sigma_t, GEO, Slab(height), g=0.0, bounces=4, photons=400_000, seed=5, lightfields=3)
+    b = render_slab(Medium(sigma_t, 1.0, 0.0), GEO, slab=Slab(height), bounces=4, photons=400_000, seed=5, lightfields=3)
     assert b.unit_lightfields.shape == (3, 32, GEO.ny, GEO.nx)
     escape = -math.expm1(-sigma_t * height) / (sigma_t * height)
     for k in range(1, 4):
@@ -96,7 +96,7 @@ def test_light_fields_agree_with_the_next_event_images():
 
 
 def test_first_order_light_travels_forward():
-    b = render_slab(0.25, GEO, Slab(8.0, (3.0, 5.0)), g=0.6, bounces=6, photons=200_000, lightfields=4)
+    b = render_slab(Medium(0.25, 1.0, 0.6), GEO, slab=Slab(8.0, (3.0, 5.0)), bounces=6, photons=200_000, lightfields=4)
     lobes = b.unit_lightfields.sum(axis=(2, 3))
     assert b.angles[int(np.argmax(lobes[0]))] == pytest.approx(0.0)  # the beam travels along +x
     peaked = lobes.max(axis=1) / lobes.mean(axis=1)
@@ -106,8 +106,8 @@ def test_first_order_light_travels_forward():
 def test_a_thinner_tail_changes_only_the_noise():
     # Orders beyond k0 traced with an eighth of the photons: the same light within the noise.
     slab = Slab(8.0, (3.0, 5.0))
-    plain = render_slab(0.25, GEO, slab, g=0.3, bounces=9, photons=400_000, seed=2)
-    thin = render_slab(0.25, GEO, slab, g=0.3, bounces=9, photons=400_000, seed=3, tail=(4, 0.125))
+    plain = render_slab(Medium(0.25, 1.0, 0.3), GEO, slab=slab, bounces=9, photons=400_000, seed=2)
+    thin = render_slab(Medium(0.25, 1.0, 0.3), GEO, slab=slab, bounces=9, photons=400_000, seed=3, tail=(4, 0.125))
     total = lambda b: b.unit_images.sum(axis=(1, 2))  # noqa: E731
     noise = lambda b: np.sqrt((b.unit_stderr**2).sum(axis=(1, 2)))  # noqa: E731
     z = (total(thin) - total(plain)) / np.hypot(noise(thin), noise(plain)).clip(1e-300)
@@ -129,17 +129,17 @@ def test_fresnel_reflectance():
 
 def test_refractive_surface():
     slab, water = Slab(8.0, (3.0, 5.0)), Slab(8.0, (3.0, 5.0), 1.33)
-    default = render_slab(0.25, GEO, slab, g=0.3, bounces=3, photons=50_000, seed=4)
-    matched = render_slab(0.25, GEO, Slab(8.0, (3.0, 5.0), 1.0), g=0.3, bounces=3, photons=50_000, seed=4)
+    default = render_slab(Medium(0.25, 1.0, 0.3), GEO, slab=slab, bounces=3, photons=50_000, seed=4)
+    matched = render_slab(Medium(0.25, 1.0, 0.3), GEO, slab=Slab(8.0, (3.0, 5.0), 1.0), bounces=3, photons=50_000, seed=4)
     np.testing.assert_array_equal(default.unit_images, matched.unit_images)  # index 1 is the default, exactly
     # The beam never meets the surface, so the Monte Carlo's I_1 is the closed form times T(0) / n^2.
-    wet = render_slab(0.25, GEO, water, g=0.3, bounces=4, photons=400_000, seed=4, exact_first=False)
-    exact = slab_single(Medium(0.25, 1.0, 0.3), GEO, water) / 0.25
+    wet = render_slab(Medium(0.25, 1.0, 0.3), GEO, slab=water, bounces=4, photons=400_000, seed=4, exact_first=False)
+    exact = slab_single(Medium(0.25, 1.0, 0.3), GEO, slab=water) / 0.25
     assert water.camera_transmittance == pytest.approx((1 - (0.33 / 2.33) ** 2) / 1.33**2)
     assert wet.unit_images[0].sum() / exact.sum() == pytest.approx(1.0, abs=3e-3)
     # What the surface reflects back (all of it past the critical angle) scatters again: each higher
     # order keeps more light, relative to I_1, than the index-matched tank's.
-    dry = render_slab(0.25, GEO, slab, g=0.3, bounces=4, photons=400_000, seed=4)
+    dry = render_slab(Medium(0.25, 1.0, 0.3), GEO, slab=slab, bounces=4, photons=400_000, seed=4)
     gain = (wet.unit_images.sum(axis=(1, 2)) / wet.unit_images[0].sum()) / (dry.unit_images.sum(axis=(1, 2)) / dry.unit_images[0].sum())
     assert np.all(np.diff(gain) > 0.01) and gain[1] > 1.01
 
@@ -149,8 +149,8 @@ def test_weighted_first_order_matches_the_closed_form_at_that_albedo():
     # of albedo 0.1 / 0.25: the weighting and the closed form's albedo agree, within the render's noise.
     # Orders >= 2 at a given albedo are checked against Mitsuba 3 (test_slab_reproduces_the_mitsuba_bounces).
     slab = Slab(8.0, (3.0, 5.0))
-    b = render_slab(0.25, GEO, slab, g=0.3, bounces=2, photons=400_000, seed=5, exact_first=False)
-    exact = slab_single(Medium(0.25, 0.4, 0.3), GEO, slab)
+    b = render_slab(Medium(0.25, 1.0, 0.3), GEO, slab=slab, bounces=2, photons=400_000, seed=5, exact_first=False)
+    exact = slab_single(Medium(0.25, 0.4, 0.3), GEO, slab=slab)
     band = (slice(10, 50), slice(0, 16))
     noise = 0.1 * np.sqrt((b.unit_stderr[0][band] ** 2).sum()) / exact[band].sum()
     assert b.images(0.1)[0][band].sum() / exact[band].sum() == pytest.approx(1.0, abs=4 * noise)
@@ -171,7 +171,7 @@ def test_slab_reproduces_the_mitsuba_bounces(mitsuba, case):
     px = truth_json["pixel_size_mm"]
     slab = Slab(truth_json["H_mm"] / px, tuple(v / px for v in truth_json["light"]["sheet_z_mm"]))
     st, albedo, g = truth_json["sigma_t_per_px"], truth_json["albedo"], truth_json["g"]
-    b = render_slab(st, GEO, slab, g=g, bounces=5, photons=2_000_000, seed=7)
+    b = render_slab(Medium(st, 1.0, g), GEO, slab=slab, bounces=5, photons=2_000_000, seed=7)
     ours, noise = b.images(albedo * st), b.stderr(albedo * st)
     truth = [tifffile.imread(mitsuba / case / "truth" / f"bounce_{k}.tiff") for k in range(1, 6)]
     window = (slice(8, 52), slice(0, 16))  # the densely sampled window

@@ -41,7 +41,7 @@ def test_flatland_variant_matches_its_monte_carlo(tank):
 def test_collision_and_track_estimators_agree(tank):
     m = Medium(0.25, 0.8, 0.4)
     track = render_mc(m, tank, bounces=3, photons=1_000_000, seed=2)
-    coll = render_mc(m, tank, bounces=3, photons=1_000_000, seed=3, estimator="collision")
+    coll = render_mc(m, tank, bounces=3, photons=1_000_000, seed=3, tally="collision")
     for k in range(3):
         sums = track.images[k].sum(), coll.images[k].sum()
         sigma = np.hypot(np.sqrt((track.stderr[k] ** 2).sum()), np.sqrt((coll.stderr[k] ** 2).sum()))
@@ -79,6 +79,21 @@ def test_patterns_rendered_together_match_one_by_one(batch_cells, monkeypatch):
 
     geo = Geometry((0, 0, 40, 30), ((0.0, 5.0), (0.0, 25.0)), 15.0)
     patterns = [Pattern(4, 0.0), Pattern(4, 1.5, blur=0.3), None]
-    together = render_patterns(0.2, geo, patterns, g=0.4, bounces=5, n_angles=16)
-    apart = np.stack([render_bounces(0.2, geo, g=0.4, bounces=5, pattern=p, n_angles=16).unit_images for p in patterns])
+    together = render_patterns(Medium(0.2, 1.0, 0.4), geo, patterns=patterns, bounces=5, n_angles=16)
+    apart = np.stack([render_bounces(Medium(0.2, 1.0, 0.4), geo, bounces=5, pattern=p, n_angles=16).unit_images for p in patterns])
     np.testing.assert_allclose(together, apart, rtol=1e-5, atol=1e-7 * float(apart.max()))  # float32 light fields
+
+
+def test_propagation_kernel_matches_the_brute_force_quadrature():
+    # a smooth emission (Gaussian, 2.5 px) carried along axis and slanted bins: the sweep is exact on axis
+    # rays up to the quadrature's own error (16 points a pixel, steps of 0.02 px: measured 7e-5), and on
+    # slanted rays its shear's two-tap interpolation blurs by under a pixel (measured 1.2-1.4 %)
+    from scatterscope.transport.propagation import propagate, propagate_reference
+
+    yy, xx = np.mgrid[0:16, 0:20] + 0.5
+    blob = np.exp(-((xx - 7) ** 2 + (yy - 8) ** 2) / (2 * 2.5**2))
+    for angles, tol in (([0.0, np.pi / 2, np.pi, 1.5 * np.pi], 5e-4), ([0.3, 1.2, 2.0, 4.0], 0.02)):
+        src = np.stack([blob] * len(angles))
+        fast, slow = propagate(src, np.array(angles), 0.2), propagate_reference(src, np.array(angles), 0.2)
+        for f, s in zip(fast, slow):
+            assert np.linalg.norm(f - s) / np.linalg.norm(s) < tol

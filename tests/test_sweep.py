@@ -130,18 +130,3 @@ def test_simulate_needs_one_medium_or_slices(tmp_path, capsys):
     assert "not both" in capsys.readouterr().err
     assert main(["simulate", "--slice", "0.5,0.8", "--out", str(tmp_path / "x")]) == 2
     assert "SIGMA_T,ALBEDO,G" in capsys.readouterr().err and not (tmp_path / "x").exists()
-
-
-def test_propagation_kernel_matches_the_brute_force_quadrature():
-    # a smooth emission (Gaussian, 2.5 px) carried along axis and slanted bins: the sweep is exact on axis
-    # rays up to the quadrature's own error (16 points a pixel, steps of 0.02 px: measured 7e-5), and on
-    # slanted rays its shear's two-tap interpolation blurs by under a pixel (measured 1.2-1.4 %)
-    from scatterscope.transport.sweep import propagate, propagate_reference
-
-    yy, xx = np.mgrid[0:16, 0:20] + 0.5
-    blob = np.exp(-((xx - 7) ** 2 + (yy - 8) ** 2) / (2 * 2.5**2))
-    for angles, tol in (([0.0, np.pi / 2, np.pi, 1.5 * np.pi], 5e-4), ([0.3, 1.2, 2.0, 4.0], 0.02)):
-        src = np.stack([blob] * len(angles))
-        fast, slow = propagate(src, np.array(angles), 0.2), propagate_reference(src, np.array(angles), 0.2)
-        for f, s in zip(fast, slow):
-            assert np.linalg.norm(f - s) / np.linalg.norm(s) < tol

@@ -2,10 +2,10 @@
 
 __version__ = "0.1.0"  # before the imports: the writers record it
 
-from .analysis import Result, analyze
+from .analysis import ChannelResult, Result, analyze
 from .batch import BatchError, batch  # the function; its module stays importable as scatterscope.batch
 from .capture import Capture, CaptureError, read_capture
-from .fit import AnalysisError
+from .fit import AnalysisError, Estimate
 from .geometry import Geometry
 from .limits import LimitError
 from .medium import Medium
@@ -15,11 +15,11 @@ from .separate import Separation, separate
 from .simulate import Rig, simulate
 from .store import OutputError
 from .transport import Bounces, MCResult, beam_fluence, render_bounces, render_mc
-from .transport.slab import Slab, render_slab
+from .transport.slab import Slab, SlabBounces, render_slab
 
 __all__ = [
-    "analyze", "Result", "batch", "read_capture", "Capture", "separate", "Separation", "simulate", "Rig",
+    "analyze", "Result", "ChannelResult", "Estimate", "batch", "read_capture", "Capture", "separate", "Separation", "simulate", "Rig",
     "Geometry", "Pattern", "Medium", "PlanePhase", "henyey_greenstein", "flatland_hg", "inplane_share",
-    "Bounces", "MCResult", "beam_fluence", "render_bounces", "render_mc", "Slab", "render_slab",
+    "Bounces", "MCResult", "beam_fluence", "render_bounces", "render_mc", "Slab", "SlabBounces", "render_slab",
     "CaptureError", "AnalysisError", "LimitError", "OutputError", "BatchError",
 ]

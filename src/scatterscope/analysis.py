@@ -94,7 +94,14 @@ class ChannelResult:
         return self.estimate.sigma_s * self.pixel_size
 
     def in_unit(self, pixel_size, unit):
-        """This channel (fitted in 1/px) with its coefficients per ``unit``, a pixel ``pixel_size`` long in it."""
+        """This channel (fitted in 1/px) with its coefficients per ``unit`` (``Estimate.in_unit``).
+
+        Parameters
+        ----------
+        pixel_size : float
+            A pixel's length in the unit's length (mm for 1/mm).
+        unit : str
+        """
         g, sigma_s, misfit = self.landscape
         return replace(self, estimate=self.estimate.in_unit(pixel_size, unit), naive=self.naive.in_unit(pixel_size, unit),
                        attenuation=self.attenuation.in_unit(pixel_size, unit), landscape=(g, sigma_s / pixel_size, misfit),
@@ -141,7 +148,13 @@ class Result:
         return "RGB" if len(self.channels) == 3 else [str(c) for c in range(len(self.channels))]
 
     def fit_report(self, min_correl=0.1):
-        """lmfit's report of each channel's corrected fit (``Estimate.fit_report``), coefficients in ``unit``."""
+        """lmfit's report of each channel's corrected fit (``Estimate.fit_report``), coefficients in ``unit``.
+
+        Parameters
+        ----------
+        min_correl : float
+            Correlations of a smaller magnitude are left out.
+        """
         return "\n\n".join(f"[[Channel {name}]] {self.model} model, {self.estimator} separation, {self.unit}\n"
                              + ch.estimate.fit_report(min_correl) for name, ch in zip(self._names(), self.channels))
 
@@ -174,7 +187,7 @@ def _bounce_count(medium, geometry, tol=1e-4):
 def _models(model, att, geometry, patterns, estimator, slab):
     """The final and the search model; their ``bounces`` are decided by convergence."""
     if model == "slab":
-        count = slab_orders(Medium(att.sigma_t, 0.95, 0.5), geometry, slab)
+        count = slab_orders(Medium(att.sigma_t, 0.95, 0.5), geometry, slab=slab)
         return (SlabCaptureModel(geometry, patterns, estimator, count, slab, photons=SLAB_PHOTONS[0]),
                 SlabCaptureModel(geometry, patterns, estimator, count, slab, photons=SLAB_PHOTONS[1]))
     count = _bounce_count(Medium(att.sigma_t, 0.95, 0.5), geometry)
@@ -182,19 +195,19 @@ def _models(model, att, geometry, patterns, estimator, slab):
             CaptureModel(geometry, patterns, estimator, count, supersample=1, n_angles=32))
 
 
-def _decomposition(model, estimate, geometry, slab):
+def _decomposition(forward, estimate, geometry, slab):
     """The fitted medium under full illumination: plane ``Bounces`` with light fields, or ``SlabBounces``.
 
     The slab's images are the final model's paths reweighted to the
     estimate; its light fields (orders 1-4, for the figures) come from a
     smaller run of their own.
     """
-    if isinstance(model, SlabCaptureModel):
-        fields = render_slab(estimate.sigma_t, geometry, slab, g=estimate.g, bounces=5, photons=SLAB_PHOTONS[0] // 2,
-                             seed=1, lightfields=4)
-        return replace(model.paths.full_illumination(estimate.sigma_t, estimate.g), unit_lightfields=fields.unit_lightfields,
+    if isinstance(forward, SlabCaptureModel):
+        fields = render_slab(Medium(estimate.sigma_t, 1.0, estimate.g), geometry, slab=slab, bounces=5,
+                             photons=SLAB_PHOTONS[0] // 2, seed=1, lightfields=4)
+        return replace(forward.paths.full_illumination(estimate.sigma_t, estimate.g), unit_lightfields=fields.unit_lightfields,
                        angles=fields.angles)
-    return render_bounces(Medium(estimate.sigma_t, estimate.albedo, estimate.g), geometry, bounces=model.bounces,
+    return render_bounces(Medium(estimate.sigma_t, estimate.albedo, estimate.g), geometry, bounces=forward.bounces,
                           lightfields=True)
 
 
@@ -251,10 +264,10 @@ def _channel(single, multiple, variances, samples, geometry, patterns, estimator
                          weights)
 
 
-def _candidates(model, estimate, g_grid, count=5):
+def _candidates(forward, estimate, g_grid, count=5):
     """Every other ``g`` of the landscape with each bounce's separated share, on the final model."""
     g = g_grid[::max(1, (len(g_grid) - 1) // (count - 1))]
-    parts = [separated_components(model, estimate.sigma_t, gi, estimate.blur) for gi in g]
+    parts = [separated_components(forward, estimate.sigma_t, gi, estimate.blur) for gi in g]
     return (np.asarray(g, float), np.stack([p[0] for p in parts]).astype(np.float32),
             np.stack([p[1] for p in parts]).astype(np.float32))
 

@@ -140,8 +140,14 @@ class Geometry:
         return inside & (u >= 0) & (u <= self.entry_length) & (s >= 0)
 
     def embed(self, image):
-        """Place region-local images (last two axes ``(ny, nx)``) into the camera frame (``image`` itself
-        when the region is the whole frame)."""
+        """Place region-local images into the camera frame, NaN outside the region (``image`` itself when the
+        region is the whole frame).
+
+        Parameters
+        ----------
+        image : ndarray
+            Region-local, its last two axes ``(ny, nx)``.
+        """
         image = np.asarray(image)
         x0, y0, x1, y1 = self.region
         if image.shape[-2:] == self.shape:

@@ -81,5 +81,11 @@ class Medium:
         return self.sigma_t - self.sigma_s
 
     def scaled(self, factor):
-        """The same medium with coefficients multiplied by ``factor`` (a unit change)."""
+        """The same medium with coefficients multiplied by ``factor`` (a unit change).
+
+        Parameters
+        ----------
+        factor : float
+            Old units per new unit: the pixel size in mm takes 1/mm to 1/px.
+        """
         return Medium(self.sigma_t * factor, self.albedo, self.g)

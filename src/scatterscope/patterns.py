@@ -31,6 +31,16 @@ class Pattern:
     ``0.5 (1 + cos(2 pi (u - shift) / 2w))`` for ``"sine"``. A defocused
     projector convolves this with a Gaussian of standard deviation ``blur``
     (px along the entry); the sum over a period of shifts stays exact.
+
+    Parameters
+    ----------
+    width : float
+        Lit width, px along the entry (half the period).
+    shift : float
+        Offset of the pattern along the entry, px.
+    kind : {"stripes", "sine"}
+    blur : float
+        The projector's defocus, px along the entry.
     """
 
     width: float
@@ -54,11 +64,23 @@ class Pattern:
         return 1 if self.kind == "stripes" else 2
 
     def scaled(self, factor):
-        """The same pattern with lengths in units ``factor`` times smaller (a finer grid)."""
+        """The same pattern with lengths in units ``factor`` times smaller (a finer grid).
+
+        Parameters
+        ----------
+        factor : float
+            New units per px.
+        """
         return Pattern(self.width * factor, self.shift * factor, self.kind, self.blur * factor)
 
     def irradiance(self, u):
-        """Irradiance in [0, 1] of the rays entering at ``u`` (px)."""
+        """Irradiance in [0, 1] of the rays entering at ``u``.
+
+        Parameters
+        ----------
+        u : array_like
+            Distance along the entry segment from ``entry[0]``, px.
+        """
         w = self.width
         phase = np.mod(np.asarray(u, dtype=float) - self.shift, 2.0 * w)
         if self.kind == "sine":

@@ -54,7 +54,15 @@ _QUAD_NODES, _QUAD_WEIGHTS = np.polynomial.legendre.leggauss(48)
 
 
 def henyey_greenstein(cos_theta, g):
-    """Sphere-normalised HG phase function, the paper's Eq. (2), in 1/sr."""
+    """Sphere-normalised HG phase function, the paper's Eq. (2), in 1/sr.
+
+    Parameters
+    ----------
+    cos_theta : array_like
+        Cosine of the angle between the incoming and outgoing travel directions.
+    g : float
+        Mean cosine, in (-1, 1).
+    """
     cos_theta = np.asarray(cos_theta, dtype=float)
     return (1.0 - g * g) / (4.0 * np.pi * (1.0 + g * g - 2.0 * g * cos_theta) ** 1.5)
 
@@ -88,13 +96,27 @@ def hg_score(mu, g):
 
 
 def flatland_hg(cos_theta, g):
-    """HG normalised over the circle (wrapped Cauchy), in 1/rad."""
+    """HG normalised over the circle (wrapped Cauchy), in 1/rad.
+
+    Parameters
+    ----------
+    cos_theta : array_like
+        Cosine of the in-plane angle between the travel directions.
+    g : float
+        Mean cosine, in (-1, 1).
+    """
     cos_theta = np.asarray(cos_theta, dtype=float)
     return (1.0 - g * g) / (2.0 * np.pi * (1.0 + g * g - 2.0 * g * cos_theta))
 
 
 def inplane_share(g):
-    """Integral of Eq. (2) over the circle of in-plane directions (closed form)."""
+    """Integral of Eq. (2) over the circle of in-plane directions (closed form).
+
+    Parameters
+    ----------
+    g : float
+        Mean cosine, in (-1, 1).
+    """
     a = abs(float(g))
     return float(ellipe(4.0 * a / (1.0 + a) ** 2) / (np.pi * (1.0 - a)))
 
@@ -125,7 +147,13 @@ class PlanePhase:
             raise ValueError(f"phase variant must be one of {VARIANTS}, got {self.variant!r}")
 
     def p(self, theta):
-        """Phase function at in-plane angle ``theta`` (rad), per radian of the circle."""
+        """Phase function at in-plane angle ``theta``, per radian of the circle.
+
+        Parameters
+        ----------
+        theta : array_like
+            Between the incoming and outgoing travel directions, rad.
+        """
         c = np.cos(theta)
         if self.variant == "paper":
             return henyey_greenstein(c, self.g)
@@ -137,7 +165,7 @@ class PlanePhase:
         return inplane_share(self.g) if self.variant == "paper" else 1.0
 
     @property
-    def camera(self):
+    def toward_camera(self):
         """``p(pi/2)`` of the 3-D HG: the share scattered toward the camera, 1/sr."""
         return float(henyey_greenstein(0.0, self.g))
 
@@ -151,6 +179,11 @@ class PlanePhase:
     def beam_kernel(self, n_angles):
         """Mean of ``p`` over each direction bin around a collimated beam.
 
+        Parameters
+        ----------
+        n_angles : int
+            Direction bins over the circle.
+
         Bin ``m`` is centred on ``m * dtheta`` from the beam, ``dtheta = 2 pi / n``;
         ``sum(kernel) * dtheta`` is the in-plane share.
         """
@@ -161,6 +194,11 @@ class PlanePhase:
 
     def bin_kernel(self, n_angles):
         """Bin-to-bin scattering kernel ``K[n]`` for an offset of ``n`` bins.
+
+        Parameters
+        ----------
+        n_angles : int
+            Direction bins over the circle.
 
         ``K[n]`` is ``p`` averaged over both bins (a triangle of half-width
         ``dtheta`` around ``n dtheta``), so a bin-averaged radiance scatters into

@@ -25,7 +25,7 @@ def _estimate_record(estimate, intervals=True):
         out["fit"] = {"method": estimate.method, "success": estimate.success, "message": estimate.message,
                       "nfev": estimate.nfev, "ndata": estimate.ndata, "nvarys": estimate.nvarys,
                       "chisqr": estimate.chisqr, "redchi": estimate.redchi, "correlation": estimate.correl}
-    out["residual"] = estimate.residual
+    out["residual"] = estimate.rms_misfit
     return out
 
 
@@ -67,9 +67,9 @@ def result_record(result, capture):
             **_estimate_record(ch.estimate),
             "bounces": ch.estimate.bounces,
             "projector_blur_px": ch.estimate.blur, "projector_blur_px_interval_95": list(ch.estimate.interval("blur")),
-            "residuals": {"fit": ch.estimate.residual, "attenuation": att.residual, "naive": ch.naive.residual},
+            "residuals": {"fit": ch.estimate.rms_misfit, "attenuation": att.relative_misfit, "naive": ch.naive.rms_misfit},
             "attenuation": {"sigma_t": att.sigma_t, "interval_95": list(att.sigma_t_ci),
-                            "c": att.c, "residual": att.residual, "pixels": int(len(att.pixels)),
+                            "c": att.c, "residual": att.relative_misfit, "pixels": int(len(att.pixels)),
                             "profile": {"distance_px": att.distance.tolist(), "mean_single": att.profile.tolist(),
                                         "pixels": att.count.tolist()}},
             "landscape": {"g": ch.landscape[0].tolist(),

@@ -102,7 +102,15 @@ class Rig:
         return replace(self, shot_noise=False, read_noise=0.0)
 
     def expose(self, light, rng):
-        """Raw camera values for ``light`` already in DN above black (noise, offset, quantisation, clipping)."""
+        """Raw camera values for ``light`` already in DN above black (noise, offset, quantisation, clipping).
+
+        Parameters
+        ----------
+        light : ndarray
+            The expected signal, DN above the black level.
+        rng : numpy.random.Generator
+            The noise's stream.
+        """
         electrons = np.maximum(light, 0.0) / self.gain
         if self.shot_noise:
             electrons = rng.poisson(electrons).astype(float)
@@ -203,6 +211,8 @@ def simulate(medium, geometry, *, width, shifts, kind="stripes", rig=Rig(), tol=
         Passed to ``render_bounces``.
     slab : Slab, optional
         Render the finite-height tank (px) with ``photons`` instead of the plane.
+    photons : int
+        The slab's Monte Carlo photons.
 
     Returns
     -------
@@ -281,8 +291,8 @@ def _light(medium, geometry, patterns, black, *, tol=1e-5, max_bounces=200, n_an
 
 def _slab_light(medium, geometry, patterns, black, slab, photons, seed, tol):
     """``_light`` for the tank: one Monte Carlo run tallies every pattern and the full illumination."""
-    orders = slab_orders(medium, geometry, slab, tol=tol, most=200)
-    runs = render_slab(medium.sigma_t, geometry, slab, g=medium.g, bounces=orders, pattern=list(patterns) + [None],
+    orders = slab_orders(medium, geometry, slab=slab, tol=tol, most=200)
+    runs = render_slab(medium, geometry, slab=slab, bounces=orders, pattern=list(patterns) + [None],
                        photons=photons, seed=_SIMULATION_STREAM + int(seed))
     full = runs[-1].images(medium.sigma_s)
     lit = np.stack([r.total(medium.sigma_s) for r in runs[:-1]])

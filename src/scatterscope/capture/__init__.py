@@ -162,7 +162,13 @@ class Capture:
         return "1/px" if self.pixel_size_mm is None else "1/mm"
 
     def to_px(self, coefficient):
-        """Convert a coefficient from the capture's unit to 1/px (model.md)."""
+        """Convert a coefficient from the capture's unit to 1/px (model.md).
+
+        Parameters
+        ----------
+        coefficient : float
+            Per the capture's ``unit`` (1/mm with a pixel size).
+        """
         return coefficient if self.pixel_size_mm is None else coefficient * self.pixel_size_mm
 
     @property
@@ -180,6 +186,11 @@ class Capture:
 
     def read(self, path):
         """One image as float32 ``(rows, cols, channels)``: black level subtracted, saturated pixels NaN.
+
+        Parameters
+        ----------
+        path : path-like
+            An image of the capture's folder.
 
         Returns
         -------

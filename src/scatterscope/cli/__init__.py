@@ -96,7 +96,7 @@ def _render(info, medium, args, out):
     geo = info.geometry
     start = time.perf_counter()
     if args.model == "slab":
-        b = render_slab(medium.sigma_t, geo, _slab(info, args.refractive_index), g=medium.g, bounces=args.bounces, photons=args.photons,
+        b = render_slab(medium, geo, slab=_slab(info, args.refractive_index), bounces=args.bounces, photons=args.photons,
                         seed=args.seed)
         images, stderr = b.images(medium.sigma_s), b.stderr(medium.sigma_s)
         noise = np.linalg.norm(stderr, axis=(1, 2)) / np.maximum(np.linalg.norm(images, axis=(1, 2)), 1e-300)

@@ -100,7 +100,7 @@ def _rig(args):
         raise UsageError(f"simulate: {exc}") from None
 
 
-def lab_plan(args, rig, slices=1):
+def described_capture(args, rig, slices=1):
     """The capture ``simulate`` will write: geometry from ``--like`` or ``--size``, the rig's camera.
 
     With ``slices > 1`` it is swept: ``slices`` stripe sets ``--slice-spacing`` mm apart.
@@ -139,21 +139,21 @@ def _given(args, name, like, key):
     return value if value is not None else (getattr(like, key) if like else None)
 
 
-def _tank(args, plan):
+def _tank(args, described):
     """The ``Slab`` of ``--model slab`` in px (``None`` for the plane), refused where the capture cannot say it."""
     if getattr(args, "model", "plane") == "plane":
         return None
-    if plan.height_mm is None or plan.pixel_size_mm is None:
+    if described.height_mm is None or described.pixel_size_mm is None:
         raise UsageError("simulate: --model slab needs --height (mm) and a pixel size (--pixel-size > 0), or --like a capture with them")
     from ..analysis import capture_slab
 
     try:
-        return capture_slab(plan, args.refractive_index)
+        return capture_slab(described, args.refractive_index)
     except ValueError as exc:
-        raise UsageError(f"simulate: {exc} (--height {plan.height_mm:g} mm, --sheet {plan.sheet_mm})") from None
+        raise UsageError(f"simulate: {exc} (--height {described.height_mm:g} mm, --sheet {described.sheet_mm})") from None
 
 
-def write_simulation(folder, plan, sims, media, rig, seconds, slab=None, photons=None, preset=None):
+def write_simulation(folder, described, sims, media, rig, seconds, slab=None, photons=None, preset=None):
     """The capture folder and its ``truth/``: parameters and true images in DN above black.
 
     A swept capture's truth images are multi-page TIFFs, one page per cross-section. A colour
@@ -161,10 +161,10 @@ def write_simulation(folder, plan, sims, media, rig, seconds, slab=None, photons
     ``media`` R, G, B, and truth per channel.
     """
     images = {}
-    for (_, part), sim in zip(plan.slices(), sims):
+    for (_, part), sim in zip(described.slices(), sims):
         images.update(zip(part.images, sim.frames))
         images[part.full] = sim.full
-    write_capture(folder, plan, images)
+    write_capture(folder, described, images)
     truth = folder / "truth"
     truth.mkdir()
     sim = sims[0]
@@ -176,24 +176,25 @@ def write_simulation(folder, plan, sims, media, rig, seconds, slab=None, photons
         write_tiff(truth / f"{name}.tiff", pages[0] if len(pages) == 1 else np.stack(pages), rgb=preset is not None)
     record = {
         "format": "scatterscope-truth/1", "model": "plane" if slab is None else "slab",
-        "phase": "paper" if slab is None else "henyey-greenstein 3-D", "unit": plan.unit,
-        **(_medium_record(media[0], plan.to_px(1.0)) if preset is None else
-           {"preset": preset, "channels": [{"channel": c, **_medium_record(m, plan.to_px(1.0))} for c, m in zip("RGB", media)]}),
+        "phase": "paper" if slab is None else "henyey-greenstein 3-D", "unit": described.unit,
+        **(_medium_record(media[0], described.to_px(1.0)) if preset is None else
+           {"preset": preset, "channels": [{"channel": c, **_medium_record(m, described.to_px(1.0))} for c, m in zip("RGB", media)]}),
         "scale_dn_per_unit_light": sim.scale, "bounces_rendered": int(sim.bounces.shape[0]),
         "energy_per_bounce": (sim.bounces.sum(axis=(1, 2)) / sim.bounces.sum(axis=(0, 1, 2))).tolist(),
         "rig": asdict(rig),
-        "patterns": {"kind": plan.kind, "width_px": plan.width_px, "shift_px": plan.shift_px,
+        "patterns": {"kind": described.kind, "width_px": described.width_px, "shift_px": described.shift_px,
                      "shifts": [p.shift for p in sim.patterns]},
         "truth_files": {"bounce_k.tiff": "light scattered exactly k times (k <= 6), full illumination, noise-free",
                         "single.tiff": "= bounce_1", "multiple.tiff": "all orders >= 2", "all.tiff": "all orders"},
         "seconds": round(seconds, 3),
     }
     if slab is not None:
-        record["slab"] = {"height_mm": plan.height_mm, "sheet_mm": plan.sheet_mm, "refractive_index": slab.index,
+        record["slab"] = {"height_mm": described.height_mm, "sheet_mm": described.sheet_mm, "refractive_index": slab.index,
                           "photons": photons,
                           "note": "truth images carry the Monte Carlo's noise"}
-    if plan.sweep is not None:
-        record["sweep"] = [{"position_mm": pos, **_medium_record(m, plan.to_px(1.0))} for (pos, _, _), m in zip(plan.sweep, media)]
+    if described.sweep is not None:
+        record["sweep"] = [{"position_mm": pos, **_medium_record(m, described.to_px(1.0))}
+                           for (pos, _, _), m in zip(described.sweep, media)]
         record["truth_files"] = {"single.tiff, multiple.tiff, all.tiff": "one page per cross-section, in sweep order"}
     (truth / "truth.json").write_text(json.dumps(record, indent=1) + "\n")
 
@@ -212,16 +213,16 @@ def _inputs(args):
 def plan_widths(args):
     check_output(args.out, force=args.force, inputs=_inputs(args))
     rig = _rig(args)
-    plan = lab_plan(args, rig)
-    medium = medium_in_px(plan, args.sigma_t, args.albedo, args.g)
+    described = described_capture(args, rig)
+    medium = medium_in_px(described, args.sigma_t, args.albedo, args.g)
     start = time.perf_counter()
     try:
-        study = width_study(medium, plan.geometry, rig, args.widths, estimator=args.estimator)
+        study = width_study(medium, described.geometry, rig, args.widths, estimator=args.estimator)
     except ValueError as exc:
         raise UsageError(f"plan: {exc}") from None
     with output_folder(args.out, force=args.force, inputs=_inputs(args)) as tmp:
         plot_width_study(study, tmp / "width_study", blur=rig.blur_px)
-        record = {"format": "scatterscope-plan/1", "unit": plan.unit, "sigma_t": args.sigma_t, "albedo": args.albedo,
+        record = {"format": "scatterscope-plan/1", "unit": described.unit, "sigma_t": args.sigma_t, "albedo": args.albedo,
                   "g": args.g, "rig": asdict(rig), "estimator": args.estimator,
                   "widths_px": study.widths.tolist(), "single_error": study.single_error.tolist(),
                   "multiple_error": study.multiple_error.tolist(), "single_bias": study.single_bias.tolist(),
@@ -237,11 +238,11 @@ def plan_widths(args):
     print(f"recommended stripe width: {study.recommended:g} px; wrote plan.json and width_study.png/.svg to {args.out}")
 
 
-def _preset_media(args, plan):
+def _preset_media(args, described):
     """The R, G, B media of ``--preset`` at ``--concentration``, 1/px."""
     if args.slice or args.sigma_t is not None or args.albedo is not None:
         raise UsageError("simulate: --preset gives the medium; drop --slice, --sigma-t and --albedo (--g may override its g)")
-    if plan.pixel_size_mm is None:
+    if described.pixel_size_mm is None:
         raise UsageError("simulate: --preset's coefficients are in 1/mm; give --pixel-size > 0 mm")
     try:
         chosen = preset(args.preset)
@@ -260,7 +261,7 @@ def _preset_media(args, plan):
             raise UsageError(f"simulate: --preset {args.preset!r}: its {name} channel scatters nothing (sigma_s = 0), "
                              "so the camera would see nothing there")
         try:
-            in_px.append(medium_in_px(plan, m.sigma_t, m.albedo, m.g))
+            in_px.append(medium_in_px(described, m.sigma_t, m.albedo, m.g))
         except UsageError as exc:
             raise UsageError(f"simulate: --preset {args.preset!r} at --concentration {args.concentration:g}, "
                              f"channel {name}: {exc}") from None
@@ -285,24 +286,24 @@ def simulate_capture(args, inner=None):
     values = None if args.preset else _media(args)
     inputs = _inputs(args)
     check_output(args.out, force=args.force, inputs=inputs)
-    plan = lab_plan(args, rig, slices=1 if values is None else len(values))
-    media = _preset_media(args, plan) if values is None else [medium_in_px(plan, *v) for v in values]
-    slab = _tank(args, plan)
-    options = {"width": plan.width_px, "shifts": len(plan.images), "kind": plan.kind, "rig": rig, "slab": slab,
+    described = described_capture(args, rig, slices=1 if values is None else len(values))
+    media = _preset_media(args, described) if values is None else [medium_in_px(described, *v) for v in values]
+    slab = _tank(args, described)
+    options = {"width": described.width_px, "shifts": len(described.images), "kind": described.kind, "rig": rig, "slab": slab,
                "photons": args.photons}
     try:
         start = time.perf_counter()
-        sims = [simulate_colour(media, plan.geometry, **options)] if values is None else \
-            simulate_sweep(media, plan.geometry, **options)
+        sims = [simulate_colour(media, described.geometry, **options)] if values is None else \
+            simulate_sweep(media, described.geometry, **options)
     except ValueError as exc:
         raise UsageError(f"simulate: {exc}") from None
     with output_folder(args.out, force=args.force, inputs=inputs) as tmp:
         if inner is not None:
             (tmp / inner).mkdir()
-        write_simulation(tmp if inner is None else tmp / inner, plan, sims, media, rig,
+        write_simulation(tmp if inner is None else tmp / inner, described, sims, media, rig,
                          seconds=time.perf_counter() - start, slab=slab, photons=args.photons,
                          preset=None if values is not None else {"name": preset(args.preset).name,
                                                                   "concentration": args.concentration})
     where = f" at {len(sims)} cross-sections" if len(sims) > 1 else ""
-    print(f"simulated {len(sims[0].frames)} {plan.kind} images{where} ({sims[0].bounces.shape[0]} bounces, "
+    print(f"simulated {len(sims[0].frames)} {described.kind} images{where} ({sims[0].bounces.shape[0]} bounces, "
           f"scale {sims[0].scale:.4g} DN per unit light) into {args.out}; truth in {args.out / 'truth'}")

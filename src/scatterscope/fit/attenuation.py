@@ -26,7 +26,7 @@ class Attenuation:
         Extinction coefficient per ``unit`` (1/px from ``attenuation``) and its 95 % interval.
     c : float
         Scale of the exponential.
-    residual : float
+    relative_misfit : float
         Weighted relative misfit over the pixels used, ``sqrt(sum w (model - I1)^2 / sum w I1^2)``.
     distance, profile, count : ndarray
         The profile ``s(d)``: mean ``I1`` in 1-px bins of distance ``d`` from
@@ -38,7 +38,7 @@ class Attenuation:
     sigma_t: float
     sigma_t_ci: tuple
     c: float
-    residual: float
+    relative_misfit: float
     distance: np.ndarray
     profile: np.ndarray
     count: np.ndarray

@@ -14,7 +14,7 @@ from .parameters import NAMES, G, bounded
 from .uncertainty import inverse_normal, model_noise, residual_covariance
 
 
-def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, search_blur=False, search=None,
+def fit_corrected(single, multiple, forward, start, *, blur=0.0, fit_blur=True, search_blur=False, search=None,
                   progress=None, weights=None, variances=(None, None), block=1):
     """Fit the modelled separation to the measured ``(I1, IM)``.
 
@@ -30,7 +30,7 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     ----------
     single, multiple : ndarray
         Measured separation, camera frames (NaN where masked).
-    model : CaptureModel
+    forward : CaptureModel
         The forward model at the final resolution.
     start : Estimate
         Where to start (the naive estimate).
@@ -54,28 +54,28 @@ def fit_corrected(single, multiple, model, start, *, blur=0.0, fit_blur=True, se
     Estimate
     """
     objective = dict(weights=weights, variances=variances, block=block)
-    search = search or model
-    free_blur = search_blur or (fit_blur and getattr(model, "search_blur", False))
+    search = search or forward
+    free_blur = search_blur or (fit_blur and getattr(forward, "search_blur", False))
     coarse = Objective(search, single, multiple, blur, **objective)
     sigma_t, sigma_s, g, blur = _search(coarse, start, free_blur, scan=search_blur and free_blur)
-    if hasattr(model, "anchor") and model is not search:
-        model.anchor(sigma_t, g)
+    if hasattr(forward, "anchor") and forward is not search:
+        forward.anchor(sigma_t, g)
     if progress:
         progress(0.8, "refining at full resolution")
-    fine = Objective(model, single, multiple, blur, **objective)
+    fine = Objective(forward, single, multiple, blur, **objective)
     theta = np.array([sigma_t, sigma_s, g, fine.weigh_by_model(sigma_t, sigma_s, g, blur), blur])
-    if model is not search and hasattr(model, "anchor") and model.estimator == "fit":
+    if forward is not search and hasattr(forward, "anchor") and forward.estimator == "fit":
         theta, jac, res, ending = _anchored_gauss_newton(fine, theta, fit_blur)
         method = "trust-region search (SciPy least_squares, trf) on the search model, then Gauss-Newton anchored anew at each step"
     else:  # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
-        theta, jac, res, ending = _gauss_newton(fine, theta, fit_blur, steps=0 if model is search else 3)
+        theta, jac, res, ending = _gauss_newton(fine, theta, fit_blur, steps=0 if forward is search else 3)
         method = "trust-region search (SciPy least_squares, trf), then Gauss-Newton"
     cov = np.full((len(NAMES),) * 2, np.nan)
     cov[:jac.shape[1], :jac.shape[1]] = residual_covariance(jac, res, fine.shapes)
     noise = model_noise(fine, theta, jac)
     if noise is not None:
         cov[:jac.shape[1], :jac.shape[1]] += noise
-    return Estimate(*(float(v) for v in theta[:4]), relative_rms(res, fine), model.bounces, float(theta[4]), cov,
+    return Estimate(*(float(v) for v in theta[:4]), relative_rms(res, fine), forward.bounces, float(theta[4]), cov,
                     method=method, success=ending[0], message=ending[1], nfev=coarse.evaluations + fine.evaluations,
                     ndata=data_points(fine), nvarys=jac.shape[1], chisqr=float(res @ res))
 
@@ -91,16 +91,16 @@ def _search(coarse, start, search_blur, moves=3, scan=False):
     """
     x = np.array([math.log(start.sigma_t), min(max(start.albedo, 1e-3), 1.0), float(np.clip(start.g, *G.start_range)),
                   coarse.blur])
-    anchored = hasattr(coarse.model, "anchor")
+    anchored = hasattr(coarse.forward, "anchor")
     if scan:
         if anchored:
-            coarse.model.anchor(math.exp(x[0]), x[2])
+            coarse.forward.anchor(math.exp(x[0]), x[2])
         x[1], x[3] = _blur_scan(coarse, math.exp(x[0]), x[2])
     for _ in range(moves if anchored else 1):
-        if anchored and not coarse.model.near(math.exp(x[0]), x[2]):
-            coarse.model.anchor(math.exp(x[0]), x[2])
+        if anchored and not coarse.forward.near(math.exp(x[0]), x[2]):
+            coarse.forward.anchor(math.exp(x[0]), x[2])
         x = _trust_region_search(coarse, x, search_blur)
-        if not anchored or coarse.model.near(math.exp(x[0]), x[2]):
+        if not anchored or coarse.forward.near(math.exp(x[0]), x[2]):
             break
     return math.exp(x[0]), math.exp(x[0]) * float(x[1]), float(x[2]), float(x[3])
 
@@ -117,7 +117,7 @@ def _blur_scan(objective, sigma_t, g, count=6):
         return float(np.sum(objective.at(sigma_t, albedo * sigma_t, g, blur)[1] ** 2))
 
     best = None
-    for blur in np.linspace(0.0, objective.model.patterns[0].width, count + 1)[:-1]:
+    for blur in np.linspace(0.0, objective.forward.patterns[0].width, count + 1)[:-1]:
         found = optimize.minimize_scalar(misfit, bounds=(1e-3, 1.0), args=(blur,), method="bounded",
                                          options={"xatol": 1e-3})
         if best is None or found.fun < best[0]:
@@ -131,7 +131,7 @@ def _trust_region_search(objective, x, fit_blur):
     Its tolerances are a search's (1e-4 of the misfit): the Gauss-Newton steps on the final model refine.
     """
     free = 4 if fit_blur else 3
-    top = max(objective.model.patterns[0].width, x[3] + 1e-6)
+    top = max(objective.forward.patterns[0].width, x[3] + 1e-6)
 
     def theta(v):
         sigma_t = math.exp(v[0])
@@ -151,7 +151,7 @@ def _trust_region_search(objective, x, fit_blur):
         cols = [sigma_t * jac[:, 0] + sigma_s * jac[:, 1], sigma_t * jac[:, 1], jac[:, 2], jac[:, 4]]
         return np.stack(cols[:free], axis=1)
 
-    slopes = hasattr(objective.model, "pattern_slopes") and objective.model.estimator == "fit"
+    slopes = hasattr(objective.forward, "pattern_slopes") and objective.forward.estimator == "fit"
     result = optimize.least_squares(residual, x[:free], jac=exact if slopes else "2-point",
                                     bounds=([-np.inf, 1e-6, G.lower, 0.0][:free], [np.inf, 1.0, G.upper, top][:free]),
                                     diff_step=1e-4, x_scale=[0.01, 0.01, 0.01, 0.1][:free], xtol=1e-4, ftol=1e-4,
@@ -202,10 +202,10 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(
     Returns the parameters, the Jacobian and the residual (all the photons) at the last anchor, and
     ``(success, message)``.
     """
-    model, free = objective.model, 5 if fit_blur else 4
+    forward, free = objective.forward, 5 if fit_blur else 4
     for count in range(1, steps + 1):
-        model.anchor(theta[0], theta[2])
-        halves = model.pattern_slopes(theta[0], theta[2], theta[4], halves=True)
+        forward.anchor(theta[0], theta[2])
+        halves = forward.pattern_slopes(theta[0], theta[2], theta[4], halves=True)
         objective.evaluations += 1
         (jac_a, res_a), (jac_b, res_b) = (slope_jacobian(objective, theta, fit_blur, h) for h in halves)
         jac, res = (jac_a + jac_b) / 2, (res_a + res_b) / 2
@@ -225,13 +225,13 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(
                                      "still longer than the noise allows")
 
 
-def landscape(single, multiple, model, estimate, n_g=9, n_s=21, weights=None, variances=(None, None), block=1):
+def landscape(single, multiple, forward, estimate, n_g=9, n_s=21, weights=None, variances=(None, None), block=1):
     """The misfit of Eq. (10), corrected, over ``g`` and ``sigma_s`` around ``estimate`` (``sigma_t``, blur held).
 
     Returns ``(g, sigma_s, misfit)`` with ``misfit`` of shape ``(n_g, n_s)``, each value the weighted misfit
     at the best scale ``c``, relative to its minimum on the grid.
     """
-    objective = Objective(model, single, multiple, estimate.blur, weights, variances, block)
+    objective = Objective(forward, single, multiple, estimate.blur, weights, variances, block)
     g = np.clip(estimate.g + np.linspace(-0.15, 0.15, n_g), G.lower, G.upper)
     sigma_s = np.linspace(0.7, min(1.3, estimate.sigma_t / estimate.sigma_s), n_s) * estimate.sigma_s
     misfit = np.array([[float(np.sum(objective.at(estimate.sigma_t, si, gi, estimate.blur)[1] ** 2)) for si in sigma_s]

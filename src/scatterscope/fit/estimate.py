@@ -32,14 +32,34 @@ class Estimate:
     weights are ``fit_weights``', relative, so ``redchi`` is near 1 only
     where they are the noise's), ``redchi``, ``var_names``, ``covar``,
     ``correl``, ``at_bounds``, ``fit_report()`` and ``_repr_html_()``.
-    ``residual`` is the relative RMS misfit, ``sqrt(chisqr / ndata)``.
+    ``rms_misfit`` is the RMS of the weighted residual per data point, ``sqrt(chisqr / ndata)``: a
+    relative misfit (``result.json``'s ``residual``).
+
+    Attributes
+    ----------
+    sigma_t, sigma_s : float
+        Extinction and scattering coefficients per ``unit``.
+    g : float
+        HG mean cosine.
+    c : float
+        Scale from the model's radiance to the capture's values.
+    rms_misfit : float
+    bounces : int
+        Bounces the forward model summed.
+    blur : float
+        The projector's blur, px along the entry.
+    cov : ndarray of shape (5, 5)
+    unit : str
+        Of the coefficients: "1/px" from the fit, the capture's in a ``Result``.
+    method, success, message, nfev, ndata, nvarys, chisqr
+        How the fit went, as above.
     """
 
     sigma_t: float
     sigma_s: float
     g: float
     c: float
-    residual: float
+    rms_misfit: float
     bounces: int
     blur: float = 0.0
     cov: np.ndarray = field(default_factory=lambda: np.full((len(NAMES),) * 2, np.nan))
@@ -54,11 +74,17 @@ class Estimate:
 
     def __repr__(self):
         return (f"Estimate(sigma_t={self.sigma_t:.5g} {self.unit}, albedo={self.albedo:.4f}, g={self.g:.4f}, "
-                f"c={self.c:.5g}, blur={self.blur:.3g} px, residual={self.residual:.3g})")
+                f"c={self.c:.5g}, blur={self.blur:.3g} px, rms_misfit={self.rms_misfit:.3g})")
 
     def in_unit(self, pixel_size, unit):
-        """The estimate with its coefficients (and their covariance) per ``unit``: ``pixel_size`` is a pixel's
-        length in that unit's length (mm for 1/mm). The blur stays in px."""
+        """The estimate with its coefficients (and their covariance) per ``unit``; the blur stays in px.
+
+        Parameters
+        ----------
+        pixel_size : float
+            A pixel's length in the unit's length (mm for 1/mm).
+        unit : str
+        """
         scale = np.array([1.0 / pixel_size if name in ("sigma_t", "sigma_s") else 1.0 for name in NAMES])
         return replace(self, sigma_t=self.sigma_t / pixel_size, sigma_s=self.sigma_s / pixel_size,
                        cov=self.cov * np.outer(scale, scale), unit=unit)
@@ -72,7 +98,13 @@ class Estimate:
         return self.sigma_t - self.sigma_s
 
     def bounds(self, name):
-        """The physical range of a parameter (``sigma_s`` and ``sigma_a`` within ``[0, sigma_t]``)."""
+        """The physical range of a parameter (``sigma_s`` and ``sigma_a`` within ``[0, sigma_t]``).
+
+        Parameters
+        ----------
+        name : str
+            One of ``NAMES``, ``albedo`` or ``sigma_a``.
+        """
         if name == "albedo":
             return (0.0, 1.0)
         if name in ("sigma_s", "sigma_a"):
@@ -81,7 +113,15 @@ class Estimate:
         return (p.lower, p.upper)
 
     def at_bound(self, name, tol=1e-3):
-        """Whether the estimate of ``name`` lies on (within ``tol``, relative to its range or value) a bound."""
+        """Whether the estimate of ``name`` lies on a bound.
+
+        Parameters
+        ----------
+        name : str
+            As for ``bounds``.
+        tol : float
+            Within this share of the range (of the value, for an unbounded one).
+        """
         lo, hi = self.bounds(name)
         value = getattr(self, name)
         span = hi - lo if math.isfinite(hi) else max(abs(value), 1e-300)
@@ -89,6 +129,10 @@ class Estimate:
 
     def interval(self, name):
         """95 % interval of a parameter of ``NAMES``, ``sigma_a`` or ``albedo`` (delta method), within its ``bounds``.
+
+        Parameters
+        ----------
+        name : str
 
         An estimate on a bound (``at_bound``) gets the one-sided part inside the range: the delta method's
         symmetric interval would cross the bound.
@@ -149,11 +193,17 @@ class Estimate:
             yield name, getattr(self, name), half, units.get(name, "")
 
     def fit_report(self, min_correl=0.1):
-        """The fit's statistics, each parameter with its 95 % interval, and the correlations above ``min_correl``."""
+        """The fit's statistics, each parameter with its 95 % interval, and the correlations, as lmfit prints them.
+
+        Parameters
+        ----------
+        min_correl : float
+            Correlations of a smaller magnitude are left out.
+        """
         lines = ["[[Fit Statistics]]", f"    # fitting method   = {self.method or 'not recorded'}",
                  f"    # function evals   = {self.nfev}", f"    # data points      = {self.ndata}",
                  f"    # variables        = {self.nvarys}", f"    chi-square         = {self.chisqr:.6g}",
-                 f"    reduced chi-square = {self.redchi:.6g}", f"    relative RMS misfit = {self.residual:.4g}",
+                 f"    reduced chi-square = {self.redchi:.6g}", f"    RMS misfit         = {self.rms_misfit:.4g}",
                  f"    success            = {self.success}" + (f": {self.message}" if self.message else ""),
                  "[[Variables]] (95 % intervals; derived: sigma_a, albedo)"]
         for name, value, half, unit in self._rows():

@@ -23,10 +23,10 @@ def jacobian(objective, theta, fit_blur=True):
     Steps are ``difference_step`` of ``sigma_t`` and the same in ``g`` (the
     model's; 1 % by default), 1 % of ``sigma_s`` and 0.05 px of blur.
     """
-    if hasattr(objective.model, "pattern_slopes") and objective.model.estimator == "fit":
+    if hasattr(objective.forward, "pattern_slopes") and objective.forward.estimator == "fit":
         return slope_jacobian(objective, theta, fit_blur)
     base = objective.theta_residual(theta)
-    relative = getattr(objective.model, "difference_step", 0.01)
+    relative = getattr(objective.forward, "difference_step", 0.01)
     steps = (relative * theta[0], 0.01 * theta[1], relative, None, 0.05)[:5 if fit_blur else 4]
     cols = []
     for i, h in enumerate(steps):
@@ -49,15 +49,15 @@ def slope_jacobian(objective, theta, fit_blur, slopes=None):
     model's ``pattern_slopes`` at ``theta``, if already made.
     """
     sigma_t, sigma_s, g, c, blur = theta
-    model = objective.model
+    forward = objective.forward
     if slopes is None:
         objective.evaluations += 1
-        slopes = model.pattern_slopes(sigma_t, g, blur)
+        slopes = forward.pattern_slopes(sigma_t, g, blur)
     k = np.arange(1, slopes.shape[2] + 1)
     w, dw = bounce_weights(sigma_s, k.size), k * sigma_s ** (k - 1.0)
     # channels: the value, d/dsigma_t, d/dsigma_s, d/dg, d/dblur
     mixed = np.einsum("jnkyx,jk->nyxj", slopes[[0, 1, 0, 2, 3]], np.stack([w, w, dw, w, w]))
-    sep = separate(iter(mixed), model.patterns, model.geometry, estimator=model.estimator)
+    sep = separate(iter(mixed), forward.patterns, forward.geometry, estimator=forward.estimator)
     parts = objective.reduce([np.asarray(part, float) for part in (sep.single, sep.multiple)])
     base = weighted_residual([part[..., 0] for part in parts], objective.data, objective.weights, c)
 

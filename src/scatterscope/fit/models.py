@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..medium import bounce_weights
+from ..medium import Medium, bounce_weights
 from ..separate import separate
 from ..transport import render_bounces, render_patterns
 from ..transport.paths import trace_paths
@@ -38,7 +38,7 @@ class CaptureModel:
 
     def unit_images(self, sigma_t, g, pattern=None):
         """Bounce images ``I_k / sigma_s^k`` (K, rows, cols) under ``pattern`` (all rays lit by default)."""
-        b = render_bounces(sigma_t, self.geometry, g=g, bounces=self.bounces, pattern=pattern,
+        b = render_bounces(Medium(sigma_t, 1.0, g), self.geometry, bounces=self.bounces, pattern=pattern,
                            supersample=self.supersample, n_angles=self.n_angles)
         self.renders += 1
         return self.geometry.embed(b.unit_images)
@@ -55,7 +55,7 @@ class CaptureModel:
     def _render_patterns(self, sigma_t, g, blur):
         self.renders += 1
         return self.geometry.embed(render_patterns(
-            sigma_t, self.geometry, [replace(p, blur=max(blur, 0.0)) for p in self.patterns], g=g,
+            Medium(sigma_t, 1.0, g), self.geometry, patterns=[replace(p, blur=max(blur, 0.0)) for p in self.patterns],
             bounces=self.bounces, supersample=self.supersample, n_angles=self.n_angles))
 
     def separated(self, sigma_t, sigma_s, g, blur=0.0):
@@ -100,8 +100,8 @@ class SlabCaptureModel(CaptureModel):
         paths are anchored already they are kept: the same seed would trace the same ones."""
         if self.paths is not None and (self.paths.sigma_t, self.paths.g) == (float(sigma_t), float(g)):
             return
-        self.paths = trace_paths(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, photons=self.photons,
-                                 seed=self.seed, tail=self.TAIL)
+        self.paths = trace_paths(Medium(sigma_t, 1.0, g), self.geometry, slab=self.slab, bounces=self.bounces,
+                                 photons=self.photons, seed=self.seed, tail=self.TAIL)
         self.renders += 1
         self._cache.clear()
 
@@ -130,8 +130,8 @@ class SlabCaptureModel(CaptureModel):
         if self.paths is not None:
             return self._images(sigma_t, g, 0.0)[-1]
         self.renders += 1
-        b = render_slab(sigma_t, self.geometry, self.slab, g=g, bounces=self.bounces, photons=self.photons,
-                        seed=self.seed, tail=self.TAIL)
+        b = render_slab(Medium(sigma_t, 1.0, g), self.geometry, slab=self.slab, bounces=self.bounces,
+                        photons=self.photons, seed=self.seed, tail=self.TAIL)
         return self.geometry.embed(b.unit_images)
 
     def _render_patterns(self, sigma_t, g, blur):
@@ -153,16 +153,16 @@ def weighted_sum(images, weights):
     return np.einsum("k,nk...->n...", weights, images)
 
 
-def separated_components(model, sigma_t, g, blur=0.0):
+def separated_components(forward, sigma_t, g, blur=0.0):
     """Each bounce's share of the modelled separation, per unit scale ``c`` at ``sigma_s = 1``.
 
     Returns ``(S, M)``, each ``(K, rows, cols)``: bounce ``k`` alone
     separated. The ``fit`` and harmonic estimators are linear in the images,
-    so ``model.separated(sigma_t, sigma_s, g, blur)`` is ``sum_k sigma_s^k
+    so ``forward.separated(sigma_t, sigma_s, g, blur)`` is ``sum_k sigma_s^k
     (S_k, M_k)`` (Sec. 5.3, through the separation); for ``minmax`` it is an
     approximation. ``S_k + M_k`` is bounce ``k`` under full illumination.
     """
-    images = model.pattern_images(sigma_t, g, blur)
+    images = forward.pattern_images(sigma_t, g, blur)
     # every estimator separates each channel alone: the bounces go through as channels of one separation
-    sep = separate(iter(np.moveaxis(images, 1, -1)), model.patterns, model.geometry, estimator=model.estimator)
+    sep = separate(iter(np.moveaxis(images, 1, -1)), forward.patterns, forward.geometry, estimator=forward.estimator)
     return np.moveaxis(sep.single, -1, 0).astype(float), np.moveaxis(sep.multiple, -1, 0).astype(float)

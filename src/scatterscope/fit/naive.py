@@ -11,7 +11,7 @@ from .objective import fit_weights
 from .parameters import G
 
 
-def fit_naive(single, multiple, sigma_t, model, weights=None):
+def fit_naive(single, multiple, sigma_t, forward, weights=None):
     """The paper's Eq. (10) on the separated images, at the Eq. (9) ``sigma_t``.
 
     ``IM`` is matched by ``a sum_{k>=2} sigma_s^(k-1) I_k^(g)`` with the
@@ -23,7 +23,7 @@ def fit_naive(single, multiple, sigma_t, model, weights=None):
 
     def inner(g):
         if float(g) not in cache:
-            cache[float(g)] = model.unit_images(sigma_t, g)
+            cache[float(g)] = forward.unit_images(sigma_t, g)
         units = cache[float(g)]
         a = float(np.sum(w1 * np.nan_to_num(single) * units[0]) / np.sum(w1 * units[0] ** 2))
         higher = units[1:]
@@ -40,7 +40,7 @@ def fit_naive(single, multiple, sigma_t, model, weights=None):
                                     options={"xatol": 1e-3})
     fun, sigma_s, a = inner(best.x)
     n = int(np.count_nonzero(wm))
-    return Estimate(float(sigma_t), sigma_s, float(best.x), a / sigma_s, float(np.sqrt(fun / max(n, 1))), model.bounces,
+    return Estimate(float(sigma_t), sigma_s, float(best.x), a / sigma_s, float(np.sqrt(fun / max(n, 1))), forward.bounces,
                     method="the paper's Eq. (10): bounded Brent search over g, sigma_s inside, sigma_t of Eq. (9)",
                     success=bool(best.success), message=str(best.message), nfev=len(cache), ndata=n, nvarys=3,
                     chisqr=fun)

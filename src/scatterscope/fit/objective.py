@@ -64,8 +64,8 @@ class Objective:
     the low ones; a block mean has ``1 / block`` of the relative noise.
     """
 
-    def __init__(self, model, single, multiple, blur, weights=None, variances=(None, None), block=1):
-        self.model, self.blur = model, blur
+    def __init__(self, forward, single, multiple, blur, weights=None, variances=(None, None), block=1):
+        self.forward, self.blur = forward, blur
         self.weights = weights or (fit_weights(single, variances[0]), fit_weights(multiple, variances[1]))
         self.blocks, self.spread = None, variances
         if block > 1:
@@ -104,10 +104,10 @@ class Objective:
     def batch_modelled(self, sigma_t, sigma_s, g, blur):
         """``modelled`` of each of a Monte Carlo model's batches, ``(B, ...)`` per part; ``None`` for a
         deterministic model or a separation that is not linear (their mean is then not ``modelled``)."""
-        if not hasattr(self.model, "batch_pattern_images") or self.model.estimator != "fit":
+        if not hasattr(self.forward, "batch_pattern_images") or self.forward.estimator != "fit":
             return None
-        parts = [self.reduce(self.model.separate_bounces(batch, sigma_s))
-                 for batch in self.model.batch_pattern_images(sigma_t, g, blur)]
+        parts = [self.reduce(self.forward.separate_bounces(batch, sigma_s))
+                 for batch in self.forward.batch_pattern_images(sigma_t, g, blur)]
         return [np.stack(part) for part in zip(*parts)]
 
     @property
@@ -124,7 +124,7 @@ class Objective:
 
     def modelled(self, sigma_t, sigma_s, g, blur):
         self.evaluations += 1
-        return self.reduce(self.model.separated(sigma_t, sigma_s, g, blur))
+        return self.reduce(self.forward.separated(sigma_t, sigma_s, g, blur))
 
     def at(self, sigma_t, sigma_s, g, blur):
         return scaled_residual(self.modelled(sigma_t, sigma_s, g, blur), self.data, self.weights)

@@ -101,15 +101,15 @@ def model_noise(objective, theta, jac):
     keeps the noise's correlations between pixels and orders, which the
     residual's scatter misses.
     """
-    model = objective.model
-    if not hasattr(model, "batch_pattern_images"):
+    forward = objective.forward
+    if not hasattr(forward, "batch_pattern_images"):
         return None
     sigma_t, sigma_s, g, c, blur = theta
-    batches = model.batch_pattern_images(sigma_t, g, blur)
+    batches = forward.batch_pattern_images(sigma_t, g, blur)
     total, n = batches.sum(axis=0, dtype=np.float64), len(batches)
     steps = []
     for b in range(n):
-        left_out = objective.reduce(model.separate_bounces((total - batches[b]) / (n - 1), sigma_s))
+        left_out = objective.reduce(forward.separate_bounces((total - batches[b]) / (n - 1), sigma_s))
         res = weighted_residual(left_out, objective.data, objective.weights, c)
         steps.append(np.linalg.lstsq(jac, -res, rcond=None)[0])
     steps = np.array(steps)

@@ -55,7 +55,7 @@ def entry_rays(geometry, rays_per_px=64):
     return (np.arange(n) + 0.5) * (length / n), geometry.beam_width / n
 
 
-def beam_fluence(geometry, sigma_t, *, pattern=None, rays_per_px=64):
+def beam_fluence(medium, geometry, *, pattern=None, rays_per_px=64):
     """Fluence of the unscattered beam integrated over each pixel, region-local.
 
     Each lit ray carries irradiance 1 per pixel of width across the rays and
@@ -67,9 +67,9 @@ def beam_fluence(geometry, sigma_t, *, pattern=None, rays_per_px=64):
 
     Parameters
     ----------
+    medium : Medium
+        Its ``sigma_t``, 1/px, is the beam's decay.
     geometry : Geometry
-    sigma_t : float
-        Extinction coefficient, 1/px.
     pattern : Pattern, optional
         Which entry rays are lit; all of them by default.
     rays_per_px : int
@@ -80,7 +80,7 @@ def beam_fluence(geometry, sigma_t, *, pattern=None, rays_per_px=64):
         ``integral over the pixel of exp(-sigma_t d) dA`` on lit rays, px^2.
     """
     u, _ = entry_rays(geometry, rays_per_px)
-    return beam_fluences(geometry, sigma_t, irradiances(u, [pattern]), rays_per_px)[0]
+    return beam_fluences(geometry, medium.sigma_t, irradiances(u, [pattern]), rays_per_px)[0]
 
 
 def beam_fluences(geometry, sigma_t, irradiance, rays_per_px=64):

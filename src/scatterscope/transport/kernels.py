@@ -146,7 +146,7 @@ def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, n
     n_fields, n_phi = fields.shape[1], fields.shape[2]
     phi0 = math.atan2(wy, wx)
     ex, ey, tx, ty, length = entry
-    camera = (1.0 - fresnel(1.0, index)) / (index * index)  # out through the surface, straight up (n^2 law)
+    transmittance = (1.0 - fresnel(1.0, index)) / (index * index)  # out through the surface, straight up (n^2 law)
     for b in prange(seeds.shape[0]):
         state = np.array([seeds[b]], dtype=np.uint64)
         lit = np.empty(n_patterns)
@@ -174,7 +174,7 @@ def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, n
                 ix, iy = int(px), int(py)
                 inside = 0 <= ix < nx and 0 <= iy < ny and 0.0 <= pz <= h
                 if recording or inside:
-                    e = w * hg(dz, g) * math.exp(-sigma_t * (h - pz)) * camera
+                    e = w * hg(dz, g) * math.exp(-sigma_t * (h - pz)) * transmittance
                 if recording:
                     pix[p, k] = iy * nx + ix if inside else OUTSIDE
                     contrib[p, k] = e

@@ -3,7 +3,7 @@
 Photons start on the lit entry rays, fly free paths drawn with rate
 ``sigma_t``, scatter into an in-plane direction drawn from ``p`` restricted
 to the circle with their weight multiplied by ``albedo * share``, and are
-lost at the walls. Bounce ``k`` is tallied either at the k-th collision
+lost at the walls. Bounce ``k`` is tallied (``tally``) either at the k-th collision
 (``"collision"``: add ``w * albedo * p(pi/2)`` to its pixel, model.md's
 estimator) or along the flight that ends in it (``"track"``: add
 ``w * sigma_s * p(pi/2)`` times the chord through every pixel crossed, the
@@ -47,7 +47,7 @@ def _sample_offset(xi, theta_tab, cdf_tab, guide):
 
 
 @njit(parallel=True, cache=True)
-def _trace(out, counts, seeds, n_photons, entry, theta0, w0, sigma_t, albedo, camera, share,
+def _trace(out, counts, seeds, n_photons, entry, theta0, w0, sigma_t, albedo, toward_camera, share,
            pattern, theta_tab, cdf_tab, guide, track):
     n_batches, n_bounces, ny, nx = out.shape[:4]
     ex, ey, tx, ty, length = entry
@@ -75,7 +75,7 @@ def _trace(out, counts, seeds, n_photons, entry, theta0, w0, sigma_t, albedo, ca
                 free = -math.log(1.0 - uniform(state)) / sigma_t
                 wall = box_span(x, y, wx, wy, nx, ny)[1]
                 if track:
-                    weight[0] = w * albedo * sigma_t * camera
+                    weight[0] = w * albedo * sigma_t * toward_camera
                     deposit(img[k], x, y, wx, wy, 0.0, min(free, wall), weight, 0.0, 0.0)
                 if free >= wall:
                     break
@@ -85,7 +85,7 @@ def _trace(out, counts, seeds, n_photons, entry, theta0, w0, sigma_t, albedo, ca
                 if not track:
                     ix = min(max(int(math.floor(x)), 0), nx - 1)
                     iy = min(max(int(math.floor(y)), 0), ny - 1)
-                    img[k, iy, ix, 0] += w * albedo * camera
+                    img[k, iy, ix, 0] += w * albedo * toward_camera
                 w *= albedo * share
                 theta += _sample_offset(uniform(state), theta_tab, cdf_tab, guide)
                 wx, wy = math.cos(theta), math.sin(theta)
@@ -122,7 +122,7 @@ class MCResult:
 
 
 def render_mc(medium, geometry, *, bounces=8, pattern=None, phase="paper", photons=1_000_000,
-              seed=0, batches=16, estimator="track"):
+              seed=0, batches=16, tally="track"):
     """Render ``I_1..I_K`` of the plane model by Monte Carlo.
 
     Parameters
@@ -138,14 +138,14 @@ def render_mc(medium, geometry, *, bounces=8, pattern=None, phase="paper", photo
     seed : int
     batches : int
         Independent batches (>= 2) for the noise estimate.
-    estimator : {"track", "collision"}
+    tally : {"track", "collision"}
 
     Returns
     -------
     MCResult
     """
-    if estimator not in ("track", "collision"):
-        raise ValueError(f"estimator must be 'track' or 'collision', got {estimator!r}")
+    if tally not in ("track", "collision"):
+        raise ValueError(f"tally must be 'track' or 'collision', got {tally!r}")
     if int(batches) < 2 or int(photons) < int(batches):
         raise ValueError(f"need batches >= 2 and photons >= batches, got {batches!r}, {photons!r}")
     if int(bounces) < 1:
@@ -164,8 +164,8 @@ def render_mc(medium, geometry, *, bounces=8, pattern=None, phase="paper", photo
     start = time.perf_counter()
     _trace(out[..., None], counts, seeds, per_batch, (ex, ey, tx, ty, geometry.entry_length),
            math.radians(geometry.direction_deg), geometry.beam_width / per_batch,
-           medium.sigma_t, medium.albedo, ph.camera, ph.share,
-           (float(code[0]), float(code[1]), float(code[2])), theta_tab, cdf_tab, _guide_table(cdf_tab), estimator == "track")
+           medium.sigma_t, medium.albedo, ph.toward_camera, ph.share,
+           (float(code[0]), float(code[1]), float(code[2])), theta_tab, cdf_tab, _guide_table(cdf_tab), tally == "track")
     seconds = time.perf_counter() - start
     stderr = out.std(axis=0, ddof=1) / math.sqrt(out.shape[0])
     return MCResult(out.mean(axis=0), stderr, per_batch * int(batches), int(counts.sum()), seconds)

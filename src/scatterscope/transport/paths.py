@@ -211,15 +211,14 @@ def _run(sigma_t, geometry, slab, g, bounces, photons, seeds, batches, first):
     return run
 
 
-def trace_paths(sigma_t, geometry, slab, *, g=0.0, bounces=6, photons=1_000_000, seed=0, batches=16, tail=None):
-    """Trace ``render_slab``'s photons at ``(sigma_t, g)`` (1/px) and keep them: ``SlabPaths``.
+def trace_paths(medium, geometry, *, slab, bounces=6, photons=1_000_000, seed=0, batches=16, tail=None):
+    """Trace ``render_slab``'s photons in ``medium`` (its ``sigma_t``, 1/px, and ``g``) and keep them: ``SlabPaths``.
 
     The arguments are ``render_slab``'s; with the same ones,
     ``trace_paths(...).unit_images(sigma_t, g, patterns)`` is its
     ``unit_images`` for those patterns (to float32 rounding).
     """
-    if not (math.isfinite(sigma_t) and sigma_t > 0):
-        raise ValueError(f"sigma_t must be > 0, got {sigma_t!r}")
+    sigma_t, g = medium.sigma_t, medium.g
     batches, bounces = int(batches), int(bounces)
     head = bounces if tail is None else max(1, min(bounces, int(tail[0])))
     runs = [_run(sigma_t, geometry, slab, g, head, photons, np.random.SeedSequence(int(seed)), batches, 1)]

@@ -85,7 +85,13 @@ class Slab:
         return (1.0 - r) / self.index**2
 
     def escape_depth(self, sigma_t):
-        """``integral over the sheet of exp(-sigma_t (H - z)) dz``, px: light sent up from the sheet that reaches the surface."""
+        """``integral over the sheet of exp(-sigma_t (H - z)) dz``, px: light sent up from the sheet that reaches the surface.
+
+        Parameters
+        ----------
+        sigma_t : float
+            Extinction coefficient, 1/px.
+        """
         z0, z1 = self.band
         return (math.exp(-sigma_t * (self.height - z1)) - math.exp(-sigma_t * (self.height - z0))) / sigma_t
 
@@ -96,9 +102,9 @@ def single_scale(medium, slab):
             * slab.camera_transmittance)
 
 
-def slab_single(medium, geometry, slab, *, pattern=None):
+def slab_single(medium, geometry, *, slab, pattern=None):
     """``I_1`` of the slab in closed form, region-local (ny, nx); radiance per unit irradiance."""
-    return single_scale(medium, slab) * beam_fluence(geometry, medium.sigma_t, pattern=pattern)
+    return single_scale(medium, slab) * beam_fluence(medium, geometry, pattern=pattern)
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,6 +117,18 @@ class SlabBounces:
     azimuth (``angles``, rad, travel direction, 0 = +x, pi/2 = +y): the
     slab's counterpart of the plane model's ``L_k``. ``batch_images``
     (when kept) holds each independent batch's ``unit_images``, ``(B, K, ny, nx)``.
+
+    Attributes
+    ----------
+    sigma_t, g : float
+        The medium rendered, 1/px.
+    geometry : Geometry
+    slab : Slab
+    unit_images, unit_stderr : ndarray of shape (K, ny, nx)
+    photons : int
+        Traced in all.
+    unit_lightfields, angles, batch_images : ndarray, optional
+        As above.
     """
 
     sigma_t: float
@@ -129,18 +147,45 @@ class SlabBounces:
         return self.unit_images.shape[0]
 
     def lightfields(self, sigma_s):
-        """The angular distribution of order-``k`` light for ``sigma_s`` (1/px), ``(K_l, n_angles, ny, nx)``."""
+        """The angular distribution of order-``k`` light, ``(K_l, n_angles, ny, nx)``.
+
+        Parameters
+        ----------
+        sigma_s : float
+            Scattering coefficient, 1/px.
+        """
         if self.unit_lightfields is None:
             raise ValueError("light fields were not kept: render with lightfields > 0")
         return self.unit_lightfields * bounce_weights(sigma_s, len(self.unit_lightfields))[:, None, None, None]
 
     def images(self, sigma_s):
+        """Physical bounce images ``I_k``, ``(K, ny, nx)``.
+
+        Parameters
+        ----------
+        sigma_s : float
+            Scattering coefficient, 1/px.
+        """
         return self.unit_images * bounce_weights(sigma_s, self.n_bounces)[:, None, None]
 
     def stderr(self, sigma_s):
+        """The Monte Carlo standard error of ``images``.
+
+        Parameters
+        ----------
+        sigma_s : float
+            Scattering coefficient, 1/px.
+        """
         return self.unit_stderr * bounce_weights(sigma_s, self.n_bounces)[:, None, None]
 
     def total(self, sigma_s):
+        """Sum of the bounce images.
+
+        Parameters
+        ----------
+        sigma_s : float
+            Scattering coefficient, 1/px.
+        """
         return self.images(sigma_s).sum(axis=0)
 
 
@@ -161,18 +206,18 @@ def _tally(sigma_t, geometry, slab, g, bounces, table, photons, seeds, batches, 
     return out, fields, per_batch
 
 
-def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, photons=1_000_000, seed=0, batches=16,
+def render_slab(medium, geometry, *, slab, bounces=6, pattern=None, photons=1_000_000, seed=0, batches=16,
                 exact_first=True, lightfields=0, n_angles=32, tail=None, keep_batches=False):
     """Bounce images of the slab at ``sigma_s = 1``: ``I_1`` exact, ``I_2..I_K`` by Monte Carlo.
 
     Parameters
     ----------
-    sigma_t : float
-        Extinction coefficient, 1/px.
+    medium : Medium
+        Its ``sigma_t`` (1/px) and ``g`` (the 3-D HG's); the images are at
+        ``sigma_s = 1`` (``SlabBounces.images`` weighs them), so its albedo is not used.
     geometry : Geometry
     slab : Slab
-    g : float
-        HG mean cosine (3-D).
+        The tank's height, light sheet and surface.
     bounces : int
     pattern : Pattern, or list of Pattern, optional
         Lit entry rays; all by default. A list is traced once and tallied
@@ -185,6 +230,8 @@ def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, phot
         Keep the angular distribution of the first this many orders of light
         (``SlabBounces.unit_lightfields``; for the first pattern), in
         ``n_angles`` azimuth bins, one centred on the beam.
+    n_angles : int
+        Azimuth bins of the light fields.
     tail : (int, float), optional
         ``(k0, share)``: trace orders beyond ``k0`` with only ``share`` of
         the photons, in a second run on a stream of its own. The high
@@ -199,8 +246,7 @@ def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, phot
     -------
     SlabBounces, or a list of them for a list of patterns
     """
-    if not (math.isfinite(sigma_t) and sigma_t > 0):
-        raise ValueError(f"sigma_t must be > 0, got {sigma_t!r}")
+    sigma_t, g = medium.sigma_t, medium.g
     many = isinstance(pattern, (list, tuple))
     patterns = list(pattern) if many else [pattern]
     batches, bounces = int(batches), int(bounces)
@@ -221,7 +267,7 @@ def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, phot
         images = out[:, q].mean(axis=0) * scale
         stderr = out[:, q].std(axis=0, ddof=1) / math.sqrt(batches) * scale
         if exact_first:
-            images[0] = slab_single(Medium(sigma_t, 1.0, g), geometry, slab, pattern=p) / sigma_t
+            images[0] = slab_single(Medium(sigma_t, 1.0, g), geometry, slab=slab, pattern=p) / sigma_t
             stderr[0] = 0.0
         kept = None
         if keep_batches:
@@ -237,9 +283,9 @@ def render_slab(sigma_t, geometry, slab, *, g=0.0, bounces=6, pattern=None, phot
     return results if many else results[0]
 
 
-def slab_orders(medium, geometry, slab, tol=1e-4, most=60):
+def slab_orders(medium, geometry, *, slab, tol=1e-4, most=60):
     """Orders until one holds at most ``tol`` of the light of ``medium`` (1/px), plus two; a quick Monte Carlo."""
-    light = render_slab(medium.sigma_t, geometry, slab, g=medium.g, bounces=most, photons=40_000)
+    light = render_slab(medium, geometry, slab=slab, bounces=most, photons=40_000)
     light = light.images(medium.sigma_s).sum(axis=(1, 2))
     share = light / np.cumsum(light)
     return int(np.argmax(share <= tol)) + 2 if (share <= tol).any() else most

@@ -13,7 +13,7 @@ from ..limits import check_memory
 from ..medium import bounce_weights
 from ..phase import PlanePhase
 from .beam import beam_fluences, entry_rays, irradiances
-from .sweep import propagate
+from .propagation import propagate
 
 __all__ = ["Bounces", "render_bounces", "render_patterns"]
 
@@ -63,7 +63,13 @@ class Bounces:
         return self.unit_images.shape[0]
 
     def images(self, sigma_s):
-        """Physical bounce images ``I_k`` for scattering coefficient ``sigma_s`` (1/px)."""
+        """Physical bounce images ``I_k``, ``(K, ny, nx)``.
+
+        Parameters
+        ----------
+        sigma_s : float
+            Scattering coefficient, 1/px.
+        """
         return self.unit_images * bounce_weights(sigma_s, self.n_bounces)[:, None, None]
 
     def _kept_fields(self):
@@ -72,15 +78,32 @@ class Bounces:
         return self.unit_lightfields
 
     def lightfields(self, sigma_s):
-        """Physical bounce light fields ``L_k`` for ``sigma_s`` (1/px)."""
+        """Physical bounce light fields ``L_k``, ``(K, n_angles, ny, nx)``.
+
+        Parameters
+        ----------
+        sigma_s : float
+            Scattering coefficient, 1/px.
+        """
         return self._kept_fields() * bounce_weights(sigma_s, self.n_bounces)[:, None, None, None]
 
     def total(self, sigma_s):
-        """Sum of the bounce images, the image of Eq. (6) truncated at K bounces."""
+        """Sum of the bounce images, the image of Eq. (6) truncated at K bounces.
+
+        Parameters
+        ----------
+        sigma_s : float
+            Scattering coefficient, 1/px.
+        """
         return np.tensordot(bounce_weights(sigma_s, self.n_bounces), self.unit_images, axes=1)
 
     def total_lightfield(self, sigma_s):
         """The complete light field of Eq. (11), truncated at K bounces.
+
+        Parameters
+        ----------
+        sigma_s : float
+            Scattering coefficient, 1/px.
 
         ``sum_k sigma_s^k L_k`` with ``L_k`` rendered at ``sigma_s = 1``; the
         paper writes ``sigma_s^(k-1)`` because its common scale ``c`` takes one
@@ -110,24 +133,22 @@ def _bin(fine, factor):
     return fine.reshape(shape).sum(axis=(-3, -1))
 
 
-def render_bounces(sigma_t, geometry, *, g=0.0, bounces=8, pattern=None, phase="paper",
-                   n_angles=64, supersample=2, lightfields=False, tol=None):
+def render_bounces(medium, geometry, *, bounces=8, pattern=None, phase="paper", n_angles=64, supersample=2,
+                   lightfields=False, tol=None):
     """Render the bounce images of the plane model (model.md) with ``sigma_s = 1``.
 
     Discretisation (``docs/model.md`` of the project): the beam ``L_0`` is
     exact (``beam_fluence``); light fields are bin averages over
     ``n_angles`` direction bins offset so that one bin is centred on the beam;
     scattering uses the bin-averaged kernel ``PlanePhase.bin_kernel`` (a
-    matrix product over the angle axis); propagation is ``sweep.propagate``.
+    matrix product over the angle axis); propagation is ``propagation.propagate``.
 
     Parameters
     ----------
-    sigma_t : float
-        Extinction coefficient, 1/px (a ``Medium`` may be passed instead; its
-        ``g`` is then used).
+    medium : Medium
+        Its ``sigma_t`` (1/px) and ``g``; the images are at ``sigma_s = 1``
+        (``Bounces.images`` weighs them), its albedo used only by ``tol``.
     geometry : Geometry
-    g : float
-        HG mean cosine.
     bounces : int
         Number of bounce images K (the most, with ``tol``).
     pattern : Pattern, optional
@@ -141,7 +162,7 @@ def render_bounces(sigma_t, geometry, *, g=0.0, bounces=8, pattern=None, phase="
     lightfields : bool
         Keep ``L_1..L_K`` (costs one more propagation and K light fields of memory).
     tol : float, optional
-        With a ``Medium``: stop at the first bounce whose physical image
+        Stop at the first bounce whose physical image
         holds at most ``tol`` of the light of all bounces so far;
         ``Bounces.n_bounces`` says where.
 
@@ -149,12 +170,10 @@ def render_bounces(sigma_t, geometry, *, g=0.0, bounces=8, pattern=None, phase="
     -------
     Bounces
     """
-    sigma_s = None
-    if hasattr(sigma_t, "sigma_t"):
-        sigma_t, g, sigma_s = sigma_t.sigma_t, sigma_t.g, sigma_t.sigma_s
+    sigma_t, g, sigma_s = medium.sigma_t, medium.g, medium.sigma_s
     if tol is not None and not (0 < tol < 1 and sigma_s):
-        raise ValueError(f"tol needs a Medium with sigma_s > 0 and 0 < tol < 1, got tol={tol!r}")
-    bounces, n_angles, s = _checked(sigma_t, bounces, n_angles, supersample)
+        raise ValueError(f"tol needs a medium with sigma_s > 0 and 0 < tol < 1, got tol={tol!r}")
+    bounces, n_angles, s = _checked(bounces, n_angles, supersample)
     ph = PlanePhase(g, phase)
     with _THREADS.limit(limits=1, user_api="blas"):
         angles, images, fields, beam = _render_unit(sigma_t / s, _refined(geometry, s), ph, bounces, [_scaled(pattern, s)],
@@ -164,8 +183,9 @@ def render_bounces(sigma_t, geometry, *, g=0.0, bounces=8, pattern=None, phase="
     return Bounces(float(sigma_t), ph, geometry, angles, _binned(images[0], s), fields, _bin(beam[0], s) / s**2)
 
 
-def render_patterns(sigma_t, geometry, patterns, *, g=0.0, bounces=8, phase="paper", n_angles=64, supersample=2):
-    """``render_bounces(...).unit_images`` under each of ``patterns`` (``None``: all lit), ``(N, K, ny, nx)``.
+def render_patterns(medium, geometry, *, patterns, bounces=8, phase="paper", n_angles=64, supersample=2):
+    """``render_bounces(medium, geometry, ...).unit_images`` under each of ``patterns`` (``None``: all lit),
+    ``(N, K, ny, nx)``.
 
     A recursion carries several patterns (a leading axis of the light
     fields), sharing each sweep and each scattering product, as many as keep
@@ -173,8 +193,9 @@ def render_patterns(sigma_t, geometry, patterns, *, g=0.0, bounces=8, phase="pap
     renders one by one: 1.8 s against 1.5 s for 8 patterns at supersample 2
     and 64 angles on 80 x 60; 0.14 s against 0.19 s at 1 and 32).
     """
-    bounces, n_angles, s = _checked(sigma_t, bounces, n_angles, supersample)
-    fine, ph = _refined(geometry, s), PlanePhase(g, phase)
+    sigma_t = medium.sigma_t
+    bounces, n_angles, s = _checked(bounces, n_angles, supersample)
+    fine, ph = _refined(geometry, s), PlanePhase(medium.g, phase)
     chunk = max(1, BATCH_CELLS // (n_angles * fine.nx * fine.ny))
     images = []
     with _THREADS.limit(limits=1, user_api="blas"):
@@ -184,9 +205,7 @@ def render_patterns(sigma_t, geometry, patterns, *, g=0.0, bounces=8, phase="pap
     return np.stack([_binned(im, s) for im in images])
 
 
-def _checked(sigma_t, bounces, n_angles, supersample):
-    if not (math.isfinite(sigma_t) and sigma_t > 0):
-        raise ValueError(f"sigma_t must be > 0, got {sigma_t!r}")
+def _checked(bounces, n_angles, supersample):
     if int(bounces) < 1:
         raise ValueError(f"bounces must be >= 1, got {bounces!r}")
     if int(n_angles) < 8:
@@ -224,7 +243,7 @@ def _render_unit(sigma_t, geometry, ph, bounces, patterns, n_angles, lightfields
     # the images, the light fields kept, and three fields of the recursion in flight
     check_memory(cells * (8 * bounces + 4 * n_angles * ((bounces if lightfields else 0) + 3)), "the solver's light fields")
     images = np.empty((n, bounces) + shape)
-    images[:, 0] = ph.camera * beam
+    images[:, 0] = ph.toward_camera * beam
     fields = np.empty((n, bounces, n_angles) + shape, np.float32) if lightfields else None
     emission = (ph.beam_kernel(n_angles)[:, None, None] * beam[:, None]).astype(np.float32)
     count, light = bounces, images[:, 0].sum()
@@ -236,7 +255,7 @@ def _render_unit(sigma_t, geometry, ph, bounces, patterns, n_angles, lightfields
             fields[:, k - 1] = field
         if k == count:
             break
-        images[:, k] = ph.camera * d * field.sum(axis=1, dtype=np.float64)
+        images[:, k] = ph.toward_camera * d * field.sum(axis=1, dtype=np.float64)
         if stop is not None:
             share = images[:, k].sum() * stop[1] ** k
             light += share
