@@ -93,10 +93,10 @@ def test_the_fits_exact_jacobian_matches_differences(block):
 
 
 def test_block_means_skip_masked_pixels_and_keep_partial_blocks():
-    from scatterscope.fit.objective import Blocks
+    from scatterscope.fit.objective import _Blocks
     weight = np.ones((5, 6))
     weight[0, 0] = 0.0
-    blocks = Blocks(weight, 4)
+    blocks = _Blocks(weight, 4)
     image = np.arange(30.0).reshape(5, 6)
     means = blocks.mean(image)
     assert blocks.count.tolist() == [15, 8, 4, 2]

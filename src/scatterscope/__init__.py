@@ -1,4 +1,11 @@
-"""scatterscope: bounce-by-bounce analysis of light scattering in translucent media."""
+"""scatterscope: bounce-by-bounce analysis of light scattering in translucent media.
+
+It implements and extends Y. Mukaigawa, R. Raskar and Y. Yagi, "Analysis of
+Scattering Light Transport in Translucent Media", IPSJ Transactions on
+Computer Vision and Applications 3, 122-133 (2011),
+doi:10.2197/ipsjtcva.3.122 ("the paper" throughout: its equations are
+cited as ``Eq. (9)``).
+"""
 
 __version__ = "0.1.0"  # before the imports: the writers record it
 

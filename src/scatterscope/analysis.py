@@ -94,13 +94,12 @@ class ChannelResult:
         return self.estimate.sigma_s * self.pixel_size
 
     def in_unit(self, pixel_size, unit):
-        """This channel (fitted in 1/px) with its coefficients per ``unit`` (``Estimate.in_unit``).
+        """This channel (fitted in 1/px) with its coefficients per ``unit``.
 
         Parameters
         ----------
-        pixel_size : float
-            A pixel's length in the unit's length (mm for 1/mm).
-        unit : str
+        pixel_size, unit
+            As ``Estimate.in_unit``'s.
         """
         g, sigma_s, misfit = self.landscape
         return replace(self, estimate=self.estimate.in_unit(pixel_size, unit), naive=self.naive.in_unit(pixel_size, unit),

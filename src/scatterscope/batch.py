@@ -98,7 +98,7 @@ def _rows(record, capture, folder, status, seconds):
     return rows
 
 
-def failed_row(capture, folder, message, seconds=0.0):
+def _failed_row(capture, folder, message, seconds=0.0):
     """The one row of a capture that could not be analysed."""
     return {"capture": str(capture), "name": Path(folder).name, "channel": None, "status": "failed",
             "message": message, "seconds": seconds, "folder": str(folder)}
@@ -124,7 +124,7 @@ def _limit_threads(threads):
     return threadpool_limits(threads)
 
 
-def analyze_one(capture, folder, options, force=False, threads=1, report=True):
+def _analyze_one(capture, folder, options, force=False, threads=1, report=True):
     """One capture into ``folder`` (atomically), as ``analyze`` would; returns its table rows.
 
     Runs on a Dask worker. A result in ``folder`` made from the same capture files and ``options`` is kept
@@ -142,7 +142,7 @@ def analyze_one(capture, folder, options, force=False, threads=1, report=True):
                 record = write_analysis(tmp, analyze(cap, **options), cap, inputs, report=report)
             return _rows(record, capture, folder, "done", time.perf_counter() - start)
         except _EXPECTED as exc:
-            return [failed_row(capture, folder, str(exc), time.perf_counter() - start)]
+            return [_failed_row(capture, folder, str(exc), time.perf_counter() - start)]
 
 
 @contextmanager
@@ -238,12 +238,12 @@ def check_batch(captures, out):
 
 
 def _run(client, captures, names, out, how, retries, progress, options):
-    """Submit a task per capture (``how``: ``analyze_one``'s force, threads, report); their rows in the order
+    """Submit a task per capture (``how``: ``_analyze_one``'s force, threads, report); their rows in the order
     given, as they complete."""
     from distributed import as_completed
 
     start = time.perf_counter()
-    futures = {client.submit(analyze_one, str(cap), str(out / name), options, *how, retries=retries, pure=False): i
+    futures = {client.submit(_analyze_one, str(cap), str(out / name), options, *how, retries=retries, pure=False): i
                for i, (cap, name) in enumerate(zip(captures, names))}
     results = [None] * len(captures)
     counts = {"done": 0, "failed": 0, "skipped": 0, "remaining": len(captures)}
@@ -252,7 +252,7 @@ def _run(client, captures, names, out, how, retries, progress, options):
         try:
             rows = future.result()
         except Exception as exc:  # the worker's own failure (killed, out of memory), after its retries
-            rows = [failed_row(captures[i], out / names[i], f"{type(exc).__name__}: {exc}")]
+            rows = [_failed_row(captures[i], out / names[i], f"{type(exc).__name__}: {exc}")]
         results[i] = rows
         counts[rows[0]["status"]] += 1
         counts["remaining"] -= 1

@@ -143,7 +143,7 @@ def _slab(info, index):
     return capture_slab(info, index)
 
 
-def cmd_render(args):
+def _cmd_render(args):
     info = read_capture(args.capture, images=False)
     medium = medium_in_px(info, args.sigma_t, args.albedo, args.g)
     out = args.out or Path(f"render-{Path(args.capture).resolve().name}")
@@ -154,7 +154,7 @@ def cmd_render(args):
           f"into {out}\nbounce sums: {sums}")
 
 
-def cmd_patterns(args):
+def _cmd_patterns(args):
     try:
         ps = PatternSet(args.width, args.shifts, args.size, args.orientation, args.kind)
     except ValueError as exc:
@@ -170,7 +170,7 @@ def cmd_patterns(args):
           f"white.png, black.png and patterns.toml to {args.out}")
 
 
-def cmd_demo(args):
+def _cmd_demo(args):
     """Simulate the built-in milk-like capture, analyse it, and compare with the truth."""
     out = args.out
     check_output(out, force=args.force)
@@ -189,12 +189,12 @@ def cmd_demo(args):
           "(result.json, single/multiple.tiff, bounce_k.tiff, lightfield.h5)")
 
 
-class Terminated(KeyboardInterrupt):
+class _Terminated(KeyboardInterrupt):
     """SIGTERM, raised like SIGINT's ``KeyboardInterrupt`` so that every output folder cleans up on the way out."""
 
 
 def _terminate(signum, frame):
-    raise Terminated()
+    raise _Terminated()
 
 
 def main(argv=None):
@@ -211,9 +211,9 @@ def main(argv=None):
             # the inputs are bounded (limits.py) and every refusal is the tool's own line: what NumPy
             # still says of an overflow or an empty mean is about a value the checks already handle
             warnings.simplefilter("ignore", RuntimeWarning)
-            done = {"render": cmd_render, "patterns": cmd_patterns, "info": info.info, "simulate": lab.simulate_capture,
+            done = {"render": _cmd_render, "patterns": _cmd_patterns, "info": info.info, "simulate": lab.simulate_capture,
                     "plan": lab.plan_widths, "separate": separation.run_separate, "analyze": analysis.run_analyze,
-                    "report": analysis.run_report, "demo": cmd_demo, "batch": batch.run_batch,
+                    "report": analysis.run_report, "demo": _cmd_demo, "batch": batch.run_batch,
                     "media": media.run_media, "export": media.run_export, "dilution": dilution.run_dilution,
                     "calibrate": rig.run_calibrate, "init": rig.run_init}[args.command](args)
     except (UsageError, CaptureError, OutputError, LimitError, BatchError) as exc:
@@ -227,10 +227,10 @@ def main(argv=None):
         print(f"scatterscope: error: {where}{exc.strerror or exc}; nothing was written", file=sys.stderr)
         return 1
     except KeyboardInterrupt as exc:
-        name = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
+        name = "SIGTERM" if isinstance(exc, _Terminated) else "SIGINT"
         kept = "each finished capture is kept: run it again to go on" if args.command == "batch" else "nothing was written"
         print(f"scatterscope: interrupted ({name}); {kept}", file=sys.stderr)
-        return 143 if isinstance(exc, Terminated) else 130
+        return 143 if isinstance(exc, _Terminated) else 130
     finally:
         if handles:
             signal.signal(signal.SIGTERM, previous)

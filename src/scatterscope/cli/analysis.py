@@ -57,7 +57,7 @@ def run_report(args):
     print(f"wrote {args.result / 'report.html'} and {args.result / 'figures'}")
 
 
-class Progress:
+class _Progress:
     """A progress bar on stderr (a line per stage when stderr is not a terminal)."""
 
     def __init__(self, stream=None, width=30):
@@ -87,7 +87,7 @@ def run_analyze(args):
     out = args.out or Path(f"analysis-{Path(args.capture).resolve().name}")
     options = {**analysis_options(args), "strict": not args.force}
     with output_folder(out, force=args.force, inputs=[cap.folder]) as tmp:
-        result = analyze(cap, progress=Progress(), **options)
+        result = analyze(cap, progress=_Progress(), **options)
         record = write_analysis(tmp, result, cap, inputs_record(cap, options), report=args.report)
     if args.json:
         print(json.dumps(record, indent=1))

@@ -10,7 +10,7 @@ def add_parsers(sub):
     i.add_argument("capture", help="capture folder (with capture.toml)")
 
 
-def survey_text(cap, surveys):
+def _survey_text(cap, surveys):
     """The summary ``info`` prints: what the capture holds and what to do about it.
 
     ``surveys`` holds ``(position_mm, Survey)`` per cross-section (one, at ``None``, unless swept).
@@ -62,4 +62,4 @@ def _channel_warnings(sv, c, black):
 
 def info(args):
     cap = read_capture(args.capture)
-    print(survey_text(cap, [(pos, survey(part)) for pos, part in cap.slices()]))
+    print(_survey_text(cap, [(pos, survey(part)) for pos, part in cap.slices()]))

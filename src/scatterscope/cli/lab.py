@@ -100,7 +100,7 @@ def _rig(args):
         raise UsageError(f"simulate: {exc}") from None
 
 
-def described_capture(args, rig, slices=1):
+def _described_capture(args, rig, slices=1):
     """The capture ``simulate`` will write: geometry from ``--like`` or ``--size``, the rig's camera.
 
     With ``slices > 1`` it is swept: ``slices`` stripe sets ``--slice-spacing`` mm apart.
@@ -153,7 +153,7 @@ def _tank(args, described):
         raise UsageError(f"simulate: {exc} (--height {described.height_mm:g} mm, --sheet {described.sheet_mm})") from None
 
 
-def write_simulation(folder, described, sims, media, rig, seconds, slab=None, photons=None, preset=None):
+def _write_simulation(folder, described, sims, media, rig, seconds, slab=None, photons=None, preset=None):
     """The capture folder and its ``truth/``: parameters and true images in DN above black.
 
     A swept capture's truth images are multi-page TIFFs, one page per cross-section. A colour
@@ -213,7 +213,7 @@ def _inputs(args):
 def plan_widths(args):
     check_output(args.out, force=args.force, inputs=_inputs(args))
     rig = _rig(args)
-    described = described_capture(args, rig)
+    described = _described_capture(args, rig)
     medium = medium_in_px(described, args.sigma_t, args.albedo, args.g)
     start = time.perf_counter()
     try:
@@ -286,7 +286,7 @@ def simulate_capture(args, inner=None):
     values = None if args.preset else _media(args)
     inputs = _inputs(args)
     check_output(args.out, force=args.force, inputs=inputs)
-    described = described_capture(args, rig, slices=1 if values is None else len(values))
+    described = _described_capture(args, rig, slices=1 if values is None else len(values))
     media = _preset_media(args, described) if values is None else [medium_in_px(described, *v) for v in values]
     slab = _tank(args, described)
     options = {"width": described.width_px, "shifts": len(described.images), "kind": described.kind, "rig": rig, "slab": slab,
@@ -300,7 +300,7 @@ def simulate_capture(args, inner=None):
     with output_folder(args.out, force=args.force, inputs=inputs) as tmp:
         if inner is not None:
             (tmp / inner).mkdir()
-        write_simulation(tmp if inner is None else tmp / inner, described, sims, media, rig,
+        _write_simulation(tmp if inner is None else tmp / inner, described, sims, media, rig,
                          seconds=time.perf_counter() - start, slab=slab, photons=args.photons,
                          preset=None if values is not None else {"name": preset(args.preset).name,
                                                                   "concentration": args.concentration})

@@ -176,6 +176,7 @@ class Estimate:
         covar, names = self.covar, self.var_names
         sd = np.sqrt(np.maximum(np.diag(covar), 1e-300))
         r = covar / np.outer(sd, sd)
+        r = (r + r.T) / 2  # the sandwich's products leave it symmetric only to rounding
         return {a: {b: float(r[i, j]) for j, b in enumerate(names) if j != i} for i, a in enumerate(names)}
 
     @property

@@ -14,10 +14,8 @@ def jacobian(objective, theta, fit_blur=True):
 
     A model that gives its images' slopes (``pattern_slopes``) has them
     used instead, when the separation is linear (``slope_jacobian``).
-    The differences are forward ones, half the renders of central ones (for
-    the plane at full resolution 3 sets of every pattern against 6: `make
-    demo`'s corrected fit took 20 s against 30 s, its intervals within 6 %
-    of the central ones'); a model's images are smooth in its parameters
+    The differences are forward ones, half the renders of central ones
+    (docs/benchmarks.md): a model's images are smooth in its parameters
     (deterministic, or common random numbers), and the Gauss-Newton steps'
     residuals are exact whatever the Jacobian's error.
     Steps are ``difference_step`` of ``sigma_t`` and the same in ``g`` (the

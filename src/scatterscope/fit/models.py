@@ -65,7 +65,7 @@ class CaptureModel:
     def separate_bounces(self, images, sigma_s):
         """``(I1, IM)`` of ``(N, K, rows, cols)`` unit bounce images, the bounces weighted by ``sigma_s^k``."""
         weights = bounce_weights(sigma_s, images.shape[1])
-        sep = separate((im[..., None] for im in weighted_sum(images, weights)), self.patterns, self.geometry,
+        sep = separate((im[..., None] for im in _weighted_sum(images, weights)), self.patterns, self.geometry,
                        estimator=self.estimator)
         return sep.single[..., 0].astype(float), sep.multiple[..., 0].astype(float)
 
@@ -147,7 +147,7 @@ class SlabCaptureModel(CaptureModel):
         return self._images(sigma_t, g, blur, per_batch=True)[:, :-1]
 
 
-def weighted_sum(images, weights):
+def _weighted_sum(images, weights):
     """``sum_k weights[k] images[:, k]`` of ``(N, K, rows, cols)`` images (moving no axis, and no BLAS:
     its threads would spin against the compiled kernels)."""
     return np.einsum("k,nk...->n...", weights, images)

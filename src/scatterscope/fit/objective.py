@@ -23,7 +23,7 @@ def fit_weights(image, variance=None, relative_floor=0.02):
     return np.where(finite, 1.0 / scale, 0.0)
 
 
-def scaled_residual(models, data, weights):
+def _scaled_residual(models, data, weights):
     """Best common scale ``c`` of the models for the data (linear least squares) and the weighted residual."""
     num = sum(float(np.sum(w * d * m)) for m, d, w in zip(models, data, weights))
     den = sum(float(np.sum(w * m * m)) for m, w in zip(models, weights))
@@ -35,7 +35,7 @@ def weighted_residual(models, data, weights, c):
     return np.concatenate([(np.sqrt(w) * (c * m - np.nan_to_num(d))).ravel() for m, d, w in zip(models, data, weights)])
 
 
-class Blocks:
+class _Blocks:
     """Means over ``size`` x ``size`` blocks of the pixels where ``weight > 0``, a block per label (partial at the edges)."""
 
     def __init__(self, weight, size):
@@ -69,7 +69,7 @@ class Objective:
         self.weights = weights or (fit_weights(single, variances[0]), fit_weights(multiple, variances[1]))
         self.blocks, self.spread = None, variances
         if block > 1:
-            self.blocks = [Blocks(w, int(block)) for w in self.weights]
+            self.blocks = [_Blocks(w, int(block)) for w in self.weights]
             binned = [b.mean(d) for b, d in zip(self.blocks, (single, multiple))]
             self.spread = [None if v is None else b.mean(v, power=2) for b, v in zip(self.blocks, variances)]
             self.weights = tuple(np.where(b.count > 0, fit_weights(d, v), 0.0)
@@ -127,7 +127,7 @@ class Objective:
         return self.reduce(self.forward.separated(sigma_t, sigma_s, g, blur))
 
     def at(self, sigma_t, sigma_s, g, blur):
-        return scaled_residual(self.modelled(sigma_t, sigma_s, g, blur), self.data, self.weights)
+        return _scaled_residual(self.modelled(sigma_t, sigma_s, g, blur), self.data, self.weights)
 
     def theta_residual(self, theta):
         sigma_t, sigma_s, g, c, blur = theta

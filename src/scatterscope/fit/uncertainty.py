@@ -33,7 +33,7 @@ def iid_covariance(jac, res, n_params):
     return inverse_normal(jac) * float(res @ res) / dof
 
 
-def newey_west_lag(n):
+def _newey_west_lag(n):
     """Newey & West's (1994) bandwidth for ``n`` correlated samples along one axis: ``floor(4 (n/100)^(2/9))``."""
     return int(4.0 * (n / 100.0) ** (2.0 / 9.0))
 
@@ -45,7 +45,7 @@ def spatial_covariance(jac, res, shapes):
     cells within ``L`` cells of each other on the same image, weighted by
     the product of Bartlett kernels ``(1 - |dy|/(L+1)) (1 - |dx|/(L+1))``
     (positive semi-definite; a spatial HAC estimator, Conley 1999), with
-    ``L = newey_west_lag`` of the grid's side. ``jac`` and ``res`` hold the
+    ``L = _newey_west_lag`` of the grid's side. ``jac`` and ``res`` hold the
     images one after another, each raveled on its grid of ``shapes``; images
     on one grid (``I1`` and ``IM``, separated from the same samples, their
     errors correlated at each pixel) have their scores summed cell by cell,
@@ -65,7 +65,7 @@ def spatial_covariance(jac, res, shapes):
         start += n
     meat = np.zeros((p, p))
     for shape, scores in grids.items():
-        lag_y, lag_x = (newey_west_lag(side) for side in shape)
+        lag_y, lag_x = (_newey_west_lag(side) for side in shape)
         for dy in range(-lag_y, lag_y + 1):
             for dx in range(-lag_x, lag_x + 1):
                 weight = (1.0 - abs(dy) / (lag_y + 1)) * (1.0 - abs(dx) / (lag_x + 1))

@@ -1,11 +1,15 @@
 """The finite-height slab: 3-D scattering in a tank of depth ``H``, seen from above.
 
 Coordinates: ``x, y`` as in the plane model (region-local pixels), ``z`` the
-height above the absorbing floor, up to the index-matched surface at
-``z = H`` (pixels too). The light sheet enters between heights ``z0`` and
-``z1`` with irradiance 1 per px^2 normal to the beam, travelling in the
-plane. The side walls and the floor absorb; light crossing the surface is
-gone, except what travels straight up to the camera.
+height above the absorbing floor, up to the surface at ``z = H`` (pixels
+too). The light sheet enters between heights ``z0`` and ``z1`` with
+irradiance 1 per px^2 normal to the beam, travelling in the plane. The
+side walls and the floor absorb. The surface is index-matched by default
+(light crossing it is gone, except what travels straight up to the
+camera); a liquid of refractive index ``Slab.index`` under air reflects a
+flight reaching it with the Fresnel reflectance (all of it past the
+critical angle), and the camera sees the radiance through it times
+``(1 - R(0)) / n^2`` (``Slab.camera_transmittance``).
 
 The image of bounce ``k`` is the radiance toward ``+z`` of the light
 scattered for the ``k``-th time, attenuated up to the surface, averaged over
@@ -39,6 +43,7 @@ from ..medium import Medium, bounce_weights
 from ..phase import henyey_greenstein
 from .beam import beam_fluence
 from .kernels import no_record, walk_slab
+from .solver import BounceImages
 
 __all__ = ["Slab", "SlabBounces", "slab_single", "render_slab", "slab_orders"]
 
@@ -108,7 +113,7 @@ def slab_single(medium, geometry, *, slab, pattern=None):
 
 
 @dataclass(frozen=True, eq=False)
-class SlabBounces:
+class SlabBounces(BounceImages):
     """Slab bounce images at ``sigma_s = 1`` (``I_k / sigma_s^k``), region-local, with the Monte Carlo's noise.
 
     ``unit_images[0]`` is the closed form; ``unit_stderr[0]`` is zero.
@@ -142,10 +147,6 @@ class SlabBounces:
     angles: np.ndarray | None = None
     batch_images: np.ndarray | None = None
 
-    @property
-    def n_bounces(self):
-        return self.unit_images.shape[0]
-
     def lightfields(self, sigma_s):
         """The angular distribution of order-``k`` light, ``(K_l, n_angles, ny, nx)``.
 
@@ -157,16 +158,6 @@ class SlabBounces:
         if self.unit_lightfields is None:
             raise ValueError("light fields were not kept: render with lightfields > 0")
         return self.unit_lightfields * bounce_weights(sigma_s, len(self.unit_lightfields))[:, None, None, None]
-
-    def images(self, sigma_s):
-        """Physical bounce images ``I_k``, ``(K, ny, nx)``.
-
-        Parameters
-        ----------
-        sigma_s : float
-            Scattering coefficient, 1/px.
-        """
-        return self.unit_images * bounce_weights(sigma_s, self.n_bounces)[:, None, None]
 
     def stderr(self, sigma_s):
         """The Monte Carlo standard error of ``images``.

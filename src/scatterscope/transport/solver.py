@@ -18,14 +18,32 @@ from .propagation import propagate
 __all__ = ["Bounces", "render_bounces", "render_patterns"]
 
 # OpenBLAS threads spin for a while after each product and take the cores the
-# compiled sweep needs next; with one BLAS thread a render is 1.3-6x faster
-# (docs/benchmarks.md).
+# compiled propagation needs next: a render runs on one BLAS thread (docs/benchmarks.md).
 _THREADS = ThreadpoolController()
 BATCH_CELLS = 1 << 20  # render_patterns: light-field cells (bins x pixels) of the patterns one recursion carries
 
 
+class BounceImages:
+    """Bounce images rendered at ``sigma_s = 1`` (``unit_images``, ``(K, ny, nx)``), weighted for any ``sigma_s``
+    (paper Sec. 5.3): what the plane's ``Bounces`` and the slab's ``SlabBounces`` share."""
+
+    @property
+    def n_bounces(self):
+        return self.unit_images.shape[0]
+
+    def images(self, sigma_s):
+        """Physical bounce images ``I_k``, ``(K, ny, nx)``.
+
+        Parameters
+        ----------
+        sigma_s : float
+            Scattering coefficient, 1/px.
+        """
+        return self.unit_images * bounce_weights(sigma_s, self.n_bounces)[:, None, None]
+
+
 @dataclass(frozen=True, eq=False)
-class Bounces:
+class Bounces(BounceImages):
     """Per-bounce images and light fields rendered with ``sigma_s = 1``.
 
     The paper's first step (Sec. 5.3): ``T`` is applied with ``sigma_s = 1``,
@@ -57,20 +75,6 @@ class Bounces:
     unit_images: np.ndarray
     unit_lightfields: np.ndarray | None
     beam: np.ndarray
-
-    @property
-    def n_bounces(self):
-        return self.unit_images.shape[0]
-
-    def images(self, sigma_s):
-        """Physical bounce images ``I_k``, ``(K, ny, nx)``.
-
-        Parameters
-        ----------
-        sigma_s : float
-            Scattering coefficient, 1/px.
-        """
-        return self.unit_images * bounce_weights(sigma_s, self.n_bounces)[:, None, None]
 
     def _kept_fields(self):
         if self.unit_lightfields is None:
@@ -189,9 +193,8 @@ def render_patterns(medium, geometry, *, patterns, bounces=8, phase="paper", n_a
 
     A recursion carries several patterns (a leading axis of the light
     fields), sharing each sweep and each scattering product, as many as keep
-    a light field within ``BATCH_CELLS`` (beyond, memory is slower than the
-    renders one by one: 1.8 s against 1.5 s for 8 patterns at supersample 2
-    and 64 angles on 80 x 60; 0.14 s against 0.19 s at 1 and 32).
+    a light field within ``BATCH_CELLS``: beyond it memory is slower than the
+    renders one by one (docs/benchmarks.md).
     """
     sigma_t = medium.sigma_t
     bounces, n_angles, s = _checked(bounces, n_angles, supersample)
