@@ -6,7 +6,12 @@ Carlo (patched in here; the seed is not a user setting), so the spread of
 the estimates is the model's noise as the fit sees it. Prints the wall time (median), the time per stage and the estimates
 beside the truth.
 
-    python benchmarks/bench_analyze_slab.py [--runs 3] [--cases milk-a milk-b] [--no-compare]
+    python benchmarks/bench_analyze_slab.py [--runs 3] [--cases milk-a milk-b] [--compare] [--against-compare]
+
+``--compare`` fits the plane model beside the slab (``analyze --compare``);
+``--against-compare`` runs every seed both ways, one after the other, and
+prints the ratio of the medians (the plane's fit was on by default before
+it became an option).
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ def run(case, seed, folder, compare):
     out = folder / f"{case}-{seed}"
     start = time.perf_counter()
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        code = cli(["analyze", str(DATA / case), "--out", str(out)] + ([] if compare else ["--no-compare"]))
+        code = cli(["analyze", str(DATA / case), "--out", str(out)] + (["--compare"] if compare else []))
     wall = time.perf_counter() - start
     fit.SlabCaptureModel.__init__ = original
     if code != 0:
@@ -55,27 +60,34 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--cases", nargs="+", default=["milk-a", "milk-b"])
-    parser.add_argument("--no-compare", dest="compare", action="store_false")
+    parser.add_argument("--compare", action="store_true")
+    parser.add_argument("--against-compare", action="store_true")
     args = parser.parse_args()
-    print("| case | seed | wall (s) | corrected fit (s) | sigma_t (1/mm) [95 %] | albedo [95 %] | g [95 %] | truth |")
-    print("|---|---|---|---|---|---|---|---|")
+    extra = " wall with --compare (s) |" if args.against_compare else ""
+    print(f"| case | seed | wall (s) |{extra} corrected fit (s) | sigma_t (1/mm) [95 %] | albedo [95 %] | g [95 %] | truth |")
+    print("|---|---|---|" + ("---|" if extra else "") + "---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for case in args.cases:
             truth = json.loads((DATA / case / "truth" / "truth.json").read_text())
-            walls = []
+            walls, compared = [], []
             for seed in range(args.runs):
                 wall, record = run(case, seed, Path(tmp), args.compare)
                 walls.append(wall)
+                if args.against_compare:
+                    compared.append(run(case, seed, Path(tmp) / "compare", True)[0])
                 ch = record["channels"][0]
 
                 def cell(name, ch=ch):
                     lo, hi = ch["intervals_95"][name]
                     return f"{ch[name]:.4f} [{lo:.4f}, {hi:.4f}]"
 
-                print(f"| {case} | {seed} | {wall:.1f} | {record['seconds']['corrected fit']:.1f} | {cell('sigma_t')} | "
+                other = f" {compared[-1]:.1f} |" if compared else ""
+                print(f"| {case} | {seed} | {wall:.1f} |{other} {record['seconds']['corrected fit']:.1f} | {cell('sigma_t')} | "
                       f"{cell('albedo')} | {cell('g')} | {truth['sigma_t_per_mm']}, "
                       f"{truth['albedo']}, {truth['g']} |", flush=True)
-            print(f"| {case} | median | {statistics.median(walls):.1f} | | | | | |")
+            ratio = f" {statistics.median(compared):.1f} (ratio {statistics.median(walls) / statistics.median(compared):.2f}) |" \
+                if compared else ""
+            print(f"| {case} | median | {statistics.median(walls):.1f} |{ratio} | | | | |")
 
 
 if __name__ == "__main__":

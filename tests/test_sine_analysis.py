@@ -52,16 +52,18 @@ def test_the_fit_is_unbiased_where_the_harmonic_magnitude_is_not():
 
 
 @pytest.mark.parametrize("n", [3, 4, 8])  # the fewest phases, milk-sine's 4 and many
-def test_analyze_recovers_a_sine_slab_capture(tmp_path, n):
+def test_analyze_recovers_a_sine_slab_capture(tmp_path, n, capsys):
     cap, out = tmp_path / "cap", tmp_path / "an"
     assert main(["simulate", "--model", "slab", "--height", "4", "--sheet", "1.5,2.5", "--sigma-t", "0.45",
                  "--albedo", "0.85", "--g", "0.5", "--kind", "sine", "--width", "4", "--shifts", str(n),
                  "--size", "40x30", "--no-noise", "--bits", "32", "--blur", "0", "--projector-black", "0",
                  "--photons", "2000000", "--seed", str(n), "--out", str(cap)]) == 0
     assert 'kind = "sine"' in (cap / "capture.toml").read_text()
-    assert main(["analyze", str(cap), "--no-compare", "--no-report", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["analyze", str(cap), "--no-report", "--out", str(out)]) == 0
     channel = json.loads((out / "result.json").read_text())["channels"][0]
-    assert channel["compared"] == {} and not (out / "report.html").exists()  # --no-compare, --no-report
+    assert channel["compared"] == {} and not (out / "report.html").exists()  # the plane's fit not asked for; --no-report
+    assert "not asked for (analyze --compare)" in capsys.readouterr().out
     # the targets for the project's own noise-free sine captures
     assert channel["sigma_t"] == pytest.approx(0.45, rel=0.005)
     assert channel["albedo"] == pytest.approx(0.85, abs=0.01)

@@ -248,7 +248,7 @@ def slab_analysis(tmp_path_factory):
     assert main(["simulate", "--model", "slab", "--height", "4", "--sheet", "1.5,2.5", "--sigma-t", "0.5",
                  "--albedo", "0.8", "--g", "0.3", "--size", "40x30", "--no-noise", "--bits", "32", "--blur", "0",
                  "--projector-black", "0", "--photons", "3000000", "--out", str(root / "cap")]) == 0
-    assert main(["analyze", str(root / "cap"), "--out", str(root / "an")]) == 0
+    assert main(["analyze", str(root / "cap"), "--compare", "--out", str(root / "an")]) == 0
     return root
 
 

@@ -300,7 +300,7 @@ def options_with_defaults(given):
     return {**defaults, **given}
 
 
-def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, progress=None, compare=True,
+def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, progress=None, compare=False,
             refractive_index=1.0):
     """Analyse every channel of ``capture`` (paper Sec. 5, with the separation modelled).
 
@@ -322,7 +322,8 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
     progress : callable(fraction, message), optional
     compare : bool
         With the slab model, also fit the paper's plane model (at the
-        search resolution) and keep it in ``ChannelResult.compared``.
+        search resolution) and keep it in ``ChannelResult.compared``; off by
+        default (it costs a tenth of the analysis' time or more).
     refractive_index : float
         The slab's liquid under an air surface (``transport.slab.Slab``);
         1, index-matched, by default.

@@ -10,6 +10,7 @@ INTERVAL_METHOD = ("95 %: delta method on the final Gauss-Newton linearisation (
                    "(Bartlett HAC over 4 x 4-px blocks, Newey-West lag, I1 and IM together), never below the "
                    "independent-residual one, plus the slab model's Monte Carlo noise (jackknife over its batches, "
                    "which also weigh the blocks); clipped at the parameters' bounds, which at_bound lists")
+NO_COMPARISON = "the plane model's fit beside the slab's was not asked for (analyze --compare)"
 PARAMETERS = ("sigma_t", "sigma_s", "sigma_a", "albedo", "g")
 _COEFFICIENTS = {"sigma_t", "sigma_s", "sigma_a"}
 
@@ -107,6 +108,8 @@ def summary_text(record, truth=None):
                 row += f"   {truth[name]:7.4f}"
             lines.append(row)
         res = ch["residuals"]
+        if record["model"] == "slab" and not compared:
+            lines.append(f"  {NO_COMPARISON}")
         lines.append(f"  projector blur {ch['projector_blur_px']:.2f} px; bounces summed: {ch['bounces']}; residuals: "
                      f"fit {res['fit']:.3g}, Eq. 9 {res['attenuation']:.3g}, naive {res['naive']:.3g}")
         lines += [f"  check: {d}" for d in ch["diagnostics"]]
@@ -185,6 +188,8 @@ def build_report(folder):
             + "".join(f"<td>{o[name]:.4f} [{o['intervals_95'][name][0]:.4f}, {o['intervals_95'][name][1]:.4f}]</td>"
                       for o in compared.values()) + "</tr>" for name in PARAMETERS)
         checks = "".join(f"<li>{html.escape(d)}</li>" for d in ch["diagnostics"]) or "<li>all checks passed</li>"
+        if record["model"] == "slab" and not compared:
+            checks += f"<li>{NO_COMPARISON}</li>"
         parts.append(f"<h2>Channel {c}</h2><table><tr><th>parameter</th><th>{record['model']} model</th><th>95 % interval</th>"
                      f"<th>naive (paper)</th>{others}</tr>{rows}</table><p>projector blur {ch['projector_blur_px']:.2f} px; "
                      f"{ch['bounces']} bounces summed; residuals: fit {ch['residuals']['fit']:.3g}, Eq. 9 "

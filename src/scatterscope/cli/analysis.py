@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -41,8 +42,8 @@ def add_analysis_options(a):
     a.add_argument("--blur", type=blur,
                    help=f"the projector's blur across the stripes, px, if known (default: fitted; 0 to {LIMITS['blur']:g})")
     index_arg(a)
-    a.add_argument("--no-compare", dest="compare", action="store_false",
-                   help="with the slab model, skip the plane model's fit beside it (saves its time)")
+    a.add_argument("--compare", action=argparse.BooleanOptionalAction, default=False,
+                   help="with the slab model, fit the paper's plane model beside it too (default: not; it costs 1-4 s)")
 
 
 def add_report_parser(sub):
