@@ -201,6 +201,7 @@ def test_intervals_hold_the_truth_as_often_as_they_claim(tmp_path):
     assert len(repr(result)) < 200 and repr(result).startswith("Result(plane model, fit separation: sigma_t=")
     assert f"albedo={rows[-1].albedo:.4f}" in repr(result) and len(repr(result.channels[0])) < 300
     _check_fit_statistics(result)
+    _check_save(result, tmp_path)
     for name, value in TRUTH.items():
         inside = sum(lo <= value <= hi for lo, hi in (e.interval(name) for e in rows))
         assert inside >= 2, (name, [e.interval(name) for e in rows])
@@ -224,3 +225,21 @@ def _check_fit_statistics(result):
     half = (e.interval("sigma_t")[1] - e.interval("sigma_t")[0]) / 2
     assert f"# data points      = {e.ndata}" in report and f"+/- {half:.4g}" in report and "1/mm" in report
     assert "C(sigma_t, g) = " in report and result._repr_html_().count("<tr>") == 4
+
+
+def _check_save(result, tmp_path):
+    """``Result.save`` writes the folder ``analyze`` writes, atomically, and replaces only what it wrote."""
+    from scatterscope.store import OutputError
+
+    record = result.save(tmp_path / "saved", report=False)
+    assert json.loads((tmp_path / "saved" / "result.json").read_text()) == json.loads(json.dumps(record))
+    assert record["inputs"]["options"]["model"] == "auto" and record["channels"][0]["sigma_t"] == result.channels[0].estimate.sigma_t
+    assert (tmp_path / "saved" / "single.tiff").is_file() and (tmp_path / "saved" / "viewer.h5").is_file()
+    with pytest.raises(OutputError, match="exists"):
+        result.save(tmp_path / "saved")
+    result.save(tmp_path / "saved", report=False, force=True)
+    (tmp_path / "mine").mkdir()
+    with pytest.raises(OutputError):  # a folder scatterscope did not write
+        result.save(tmp_path / "mine", force=True)
+    with pytest.raises(OutputError):  # never into the capture
+        result.save(result.capture.folder / "out", force=True)

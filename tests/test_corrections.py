@@ -190,3 +190,27 @@ def test_openexr_images_read_as_the_float_tiffs_they_hold(tmp_path, clean, preci
 
     with pytest.raises(CaptureError, match="OpenEXR channels"):
         probe(rgb, "patterns.images")
+
+
+def test_compiled_resampling_matches_scipy_and_the_table_the_formula():
+    """``Rectify.resample`` (one compiled pass) against ``resample_reference`` (SciPy's map_coordinates): a tilted,
+    rotated homography whose grid runs past the raw frame, two channels, saturated pixels; and the linearising
+    table of integer images against the formula on every value."""
+    from scatterscope.capture._corrections import Rectify, _formula, linearise
+
+    rng = np.random.default_rng(4)
+    image = rng.uniform(0.0, 1000.0, (37, 53, 2)).astype(np.float32)
+    saturated = rng.random(image.shape) < 0.02
+    a = np.radians(7.0)
+    matrix = np.array([[np.cos(a), -np.sin(a), 4.0], [np.sin(a), np.cos(a), -3.0], [2e-3, -1e-3, 1.0]])
+    rect = Rectify(tuple(map(tuple, matrix)), (60, 40))
+    out, clipped = rect.resample(image, saturated)
+    want, want_clipped = rect.resample_reference(image, saturated)
+    assert np.isnan(want).any() and want_clipped.any()  # the grid leaves the frame, and meets saturated pixels
+    np.testing.assert_array_equal(np.isnan(out), np.isnan(want))
+    np.testing.assert_allclose(out[~np.isnan(out)], want[~np.isnan(want)], rtol=1e-6, atol=1e-4)
+    np.testing.assert_array_equal(clipped, want_clipped)
+    for dtype, response in ((np.uint8, "srgb"), (np.uint16, 2.2), (np.uint16, "srgb")):
+        values = np.arange(np.iinfo(dtype).max + 1).astype(dtype)
+        full = float(np.iinfo(dtype).max)
+        np.testing.assert_array_equal(linearise(values, response, full), _formula(values, response, full))

@@ -128,6 +128,10 @@ class Result:
     seconds : dict
         Time per stage, s (summed over the channels).
     model : {"plane", "slab"}
+    capture : Capture
+        What was analysed.
+    options : dict
+        ``analyze``'s options, its defaults filled in (``result.json``'s ``inputs``).
     """
 
     channels: list
@@ -136,6 +140,26 @@ class Result:
     estimator: str
     seconds: dict
     model: str = "plane"
+    capture: object = None
+    options: dict = field(default_factory=dict)
+
+    def save(self, folder, *, report=True, force=False):
+        """Write the analysis folder ``scatterscope analyze`` writes, atomically; returns the ``result.json`` mapping.
+
+        Parameters
+        ----------
+        folder : path-like
+            The folder to make: ``result.json``, the separation, the bounce images, the light fields, the viewer's
+            data and, with ``report``, ``report.html``, ``viewer.html`` and ``figures/`` (docs/analysis.md).
+        report : bool
+        force : bool
+            Replace ``folder`` if scatterscope wrote it (never anything else, never the capture).
+        """
+        from .store import output_folder
+        from .writers import inputs_record, write_analysis
+
+        with output_folder(folder, force=force, inputs=[self.capture.folder]) as tmp:
+            return write_analysis(tmp, self, self.capture, inputs_record(self.capture, self.options), report=report)
 
     def __repr__(self):
         def channel(e):
@@ -332,6 +356,8 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
     -------
     Result
     """
+    options = options_with_defaults({"model": model, "estimator": estimator, "blur": blur, "strict": strict,
+                                     "compare": compare, "refractive_index": refractive_index})
     if not isinstance(capture, Capture):
         capture = read_capture(capture)
     if capture.sweep is not None:
@@ -371,4 +397,4 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
     progress(1.0, "done")
     pixel_size = capture.to_px(1.0)
     return Result([ch.in_unit(pixel_size, capture.unit) for ch in channels], capture.unit, pixel_size, estimator, seconds,
-                  model)
+                  model, capture, options)

@@ -11,8 +11,7 @@ from ..analysis import analyze
 from ..capture import read_capture
 from ..limits import LIMITS
 from ..report import build_report, summary_text
-from ..store import output_folder
-from ..writers import inputs_record, write_analysis
+from ..store import check_output
 from ._args import UsageError, blur, index_arg
 
 
@@ -86,10 +85,9 @@ def analysis_options(args):
 def run_analyze(args):
     cap = read_capture(args.capture)
     out = args.out or Path(f"analysis-{Path(args.capture).resolve().name}")
-    options = {**analysis_options(args), "strict": not args.force}
-    with output_folder(out, force=args.force, inputs=[cap.folder]) as tmp:
-        result = analyze(cap, progress=_Progress(), **options)
-        record = write_analysis(tmp, result, cap, inputs_record(cap, options), report=args.report)
+    check_output(out, force=args.force, inputs=[cap.folder])  # before the analysis' time is spent
+    result = analyze(cap, progress=_Progress(), **analysis_options(args), strict=not args.force)
+    record = result.save(out, report=args.report, force=args.force)
     if args.json:
         print(json.dumps(record, indent=1))
     else:
