@@ -79,11 +79,13 @@ class Rectify:
 
     @lru_cache(maxsize=1)  # noqa: B019 (frozen and hashable; one capture's rectification is read image after image)
     def _neighbours(self, raw_shape, chunk=256):
-        """Per grid pixel: the raw pixel above and left of the point it samples (row -1 outside the frame), int32,
-        and the point's offsets from it, float32; made ``chunk`` grid rows at a time (no frame-sized float64)."""
+        """Per grid pixel: the raw pixel above and left of the point it samples (row -1 outside the frame), int16
+        where the raw frame allows, and the point's offsets from it, float32; made ``chunk`` grid rows at a time (no
+        frame-sized float64)."""
         rows, cols = self.shape
         inverse = np.linalg.inv(np.array(self.matrix, float))
-        r0, c0 = np.empty((rows, cols), np.int32), np.empty((rows, cols), np.int32)
+        index = np.int16 if max(raw_shape) <= np.iinfo(np.int16).max else np.int32
+        r0, c0 = np.empty((rows, cols), index), np.empty((rows, cols), index)
         dy, dx = np.empty((rows, cols), np.float32), np.empty((rows, cols), np.float32)
         for start in range(0, rows, chunk):
             y, x = np.mgrid[start:min(start + chunk, rows), 0:cols] + 0.5
