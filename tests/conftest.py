@@ -48,11 +48,12 @@ def milk_analysis(tmp_path_factory):
     return root / "an"
 
 
-# The slowest tests first (about 40-100 s each on a CI worker, tests/*: --durations), so that two workers
+# The slowest tests first (about 20-90 s each on a CI worker, tests/*: --durations), so that two workers
 # end together instead of one running a long group alone at the end (longest processing time first).
-SLOW_FIRST = ("test_slab.py", "test_cli.py::test_demo", "test_mitsuba_analysis.py", "test_analysis.py::test_a_preset",
-              "test_sine_analysis.py::test_analyze", "test_analysis.py::test_corrected_fit", "test_batch.py",
-              "test_analysis.py::test_intervals", "test_report.py", "test_viewer.py", "test_dilution.py", "test_init.py", "test_readme.py")
+SLOW_FIRST = ("test_readme.py", "test_slab.py", "test_sine_analysis.py::test_analyze", "test_cli.py::test_demo",
+              "test_mitsuba_analysis.py", "test_options.py::test_one_thread", "test_analysis.py::test_a_preset",
+              "test_batch.py", "test_analysis.py::test_intervals", "test_analysis.py::test_corrected_fit", "test_report.py",
+              "test_viewer.py", "test_init.py", "test_dilution.py")
 
 
 def pytest_collection_modifyitems(items):
