@@ -69,11 +69,12 @@ class Rectify:
         corners = np.array([[0, 0, 1], [w, 0, 1], [0, h, 1], [w, h, 1]], float)
         return corners @ inverse[2]
 
-    def _points(self):
-        """Raw array coordinates (row, column) sampled by every grid pixel centre, float64 ``(2, rows, cols)``."""
+    def _points(self, first=0, last=None):
+        """Raw array coordinates (row, column) sampled by the centres of grid rows ``first:last``, float64
+        ``(2, rows, cols)``."""
         inverse = np.linalg.inv(np.array(self.matrix, float))
         rows, cols = self.shape
-        y, x = np.mgrid[0:rows, 0:cols] + 0.5
+        y, x = np.mgrid[first:rows if last is None else min(last, rows), 0:cols] + 0.5
         raw = np.tensordot(inverse, np.stack([x, y, np.ones_like(x)]), axes=1)
         return np.stack([raw[1] / raw[2] - 0.5, raw[0] / raw[2] - 0.5])
 
@@ -83,17 +84,14 @@ class Rectify:
         where the raw frame allows, and the point's offsets from it, float32; made ``chunk`` grid rows at a time (no
         frame-sized float64)."""
         rows, cols = self.shape
-        inverse = np.linalg.inv(np.array(self.matrix, float))
         index = np.int16 if max(raw_shape) <= np.iinfo(np.int16).max else np.int32
         r0, c0 = np.empty((rows, cols), index), np.empty((rows, cols), index)
         dy, dx = np.empty((rows, cols), np.float32), np.empty((rows, cols), np.float32)
         for start in range(0, rows, chunk):
-            y, x = np.mgrid[start:min(start + chunk, rows), 0:cols] + 0.5
-            raw = np.tensordot(inverse, np.stack([x, y, np.ones_like(x)]), axes=1)
-            r, c = raw[1] / raw[2] - 0.5, raw[0] / raw[2] - 0.5
+            r, c = self._points(start, start + chunk)
             inside = (r >= 0) & (r <= raw_shape[0] - 1) & (c >= 0) & (c <= raw_shape[1] - 1)
             fr, fc = np.floor(r), np.floor(c)
-            part = slice(start, start + len(y))
+            part = slice(start, start + len(r))
             r0[part], c0[part] = np.where(inside, fr, -1), np.where(inside, fc, 0)
             dy[part], dx[part] = r - fr, c - fc
         return r0, c0, dy, dx
