@@ -256,17 +256,17 @@ def test_force_keeps_the_old_result_when_the_new_run_fails(capture, tmp_path, ca
     assert tree_hash(out) == digest and not list(tmp_path.glob(".sep*"))
 
 
-def wait_for(predicate, timeout):
+def wait_for(predicate, timeout, step=0.1):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if predicate():
             return True
-        time.sleep(0.1)
+        time.sleep(step)
     return False
 
 
-@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
-def test_an_interrupted_analysis_leaves_nothing_behind(capture, tmp_path, sig, code):
+def _signalled(capture, tmp_path, sig, moment):
+    """Run ``analyze --force`` over a previous result and send ``sig`` at ``moment``; returns (exit code, stderr)."""
     out = tmp_path / "an"
     out.mkdir()
     (out / MARKER).write_text("{}")
@@ -274,13 +274,25 @@ def test_an_interrupted_analysis_leaves_nothing_behind(capture, tmp_path, sig, c
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "scatterscope", "analyze", str(capture), "--out", str(out), "--force"],
                             stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, env=env, text=True)
-    # signalled once its temporary folder exists, i.e. in the middle of the work
-    assert wait_for(lambda: list(tmp_path.glob(".an.*")), 120), "the analysis never started"
-    time.sleep(3.0)
-    assert proc.poll() is None
+    head = ""
+    if moment == "fitting":  # the longest stage of the analysis, before anything is written
+        for line in proc.stderr:
+            head += line
+            if "refining at full resolution" in line:
+                break
+    else:  # the result's temporary folder exists: the writing has begun (it takes seconds: figures, light fields)
+        assert wait_for(lambda: list(tmp_path.glob(".an.*")), 120, step=0.01), "the analysis never wrote"
+    assert proc.poll() is None, f"the analysis ended before the signal: {head}"
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == code
-    assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("scatterscope: interrupted")
     assert not list(tmp_path.glob(".an*"))
     assert (out / "result.json").read_text() == "the previous result"
+    return proc.returncode, head + err
+
+
+@pytest.mark.parametrize("moment", ["fitting", "writing"])
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_an_interrupted_analysis_leaves_nothing_behind(capture, tmp_path, sig, code, moment):
+    returncode, err = _signalled(capture, tmp_path, sig, moment)
+    assert returncode == code
+    assert "Traceback" not in err and err.strip().splitlines()[-1].startswith(f"scatterscope: interrupted ({sig.name})")
