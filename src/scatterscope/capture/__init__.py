@@ -20,7 +20,7 @@ from ..patterns import Pattern
 from ..store import write_toml
 from ._base import CaptureError, describe
 from ._corrections import Rectify, linearise
-from ._images import decode, image_format, probe
+from ._images import clip_level, decode, image_format, probe
 from ._toml import FORMAT, read_description
 
 __all__ = ["CaptureError", "Capture", "Extrema", "Survey", "read_capture", "survey", "write_capture"]
@@ -368,7 +368,10 @@ def read_capture(folder, *, images=True):
 def _first_header(sets, table):
     """The first image's header if it exists; the description alone otherwise."""
     first = sets[0][0][0]
-    return probe(first, f"{table}.images") if first.exists() else (None, np.dtype(np.float32))
+    if not first.exists():
+        return None, np.dtype(np.float32), None
+    shape, dtype = probe(first, f"{table}.images")
+    return shape, dtype, clip_level(first, f"{table}.images", dtype)
 
 
 def write_capture(folder, capture, images):

@@ -1,4 +1,4 @@
-"""Image files of a capture: header probes and decoding (PNG, TIFF and OpenEXR)."""
+"""Image files of a capture: header probes and decoding (PNG, TIFF, OpenEXR and camera raw)."""
 
 from __future__ import annotations
 
@@ -13,6 +13,14 @@ from ._base import CaptureError, describe
 logging.getLogger("tifffile").setLevel(logging.CRITICAL)  # its complaints come back as one CaptureError
 
 SAMPLE_TYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32))
+# what LibRaw reads (its list of formats, the common suffixes); a raw file is decoded by rawpy
+RAW_SUFFIXES = frozenset({".dng", ".cr2", ".cr3", ".crw", ".nef", ".nrw", ".arw", ".srf", ".sr2", ".raf", ".orf", ".rw2",
+                          ".pef", ".srw", ".3fr", ".erf", ".kdc", ".dcr", ".mrw", ".mos", ".iiq", ".rwl", ".x3f", ".raw"})
+# linear: no gamma, no automatic brightness, no white balance, camera colours, LibRaw's black left in and its scale
+# 1 (user_black=0, user_sat=65535), so the values are the sensor's own and camera.black_level, dark and saturation
+# are in its DN (docs/capture.md)
+_RAW_DECODING = {"gamma": (1, 1), "no_auto_bright": True, "use_camera_wb": False, "use_auto_wb": False,
+                 "user_wb": [1.0, 1.0, 1.0, 1.0], "output_color": "raw", "output_bps": 16, "user_black": 0, "user_sat": 65535}
 
 
 def decode(path, key):
@@ -23,6 +31,8 @@ def decode(path, key):
             return read_png(path)
         if path.suffix.lower() == ".exr":
             return _read_exr(path)
+        if path.suffix.lower() in RAW_SUFFIXES:
+            return _read_raw(path, key)
         import tifffile
 
         with tifffile.TiffFile(path) as tif:
@@ -46,6 +56,8 @@ def probe(path, key):
             shape, dtype = png_header(path)
         elif path.suffix.lower() == ".exr":
             shape, dtype = _exr_header(path, key)
+        elif path.suffix.lower() in RAW_SUFFIXES:
+            shape, dtype = _raw_header(path, key)
         elif path.suffix.lower() in (".tif", ".tiff"):
             import tifffile
 
@@ -53,7 +65,7 @@ def probe(path, key):
                 page = tif.pages[0]
                 shape, dtype = tuple(page.shape), np.dtype(page.dtype)
         else:
-            raise CaptureError(f"{path}: {key}: not a PNG, TIFF or OpenEXR file name")
+            raise CaptureError(f"{path}: {key}: not a PNG, TIFF, OpenEXR or camera raw file name")
     except CaptureError:
         raise
     except Exception as exc:  # any header failure is an unreadable image, named
@@ -100,15 +112,57 @@ def _read_exr(path):
     return np.ascontiguousarray(image, dtype=np.float32)
 
 
+def _rawpy(path, key):
+    try:
+        import rawpy
+    except ImportError:
+        raise CaptureError(f"{path}: {key}: reading camera raw needs the rawpy package: pip install 'scatterscope[raw]'") from None
+    return rawpy
+
+
+def _raw_header(path, key):
+    """Shape of a raw file's decoded image from its metadata (LibRaw opens it without unpacking the sensor data)."""
+    raw = _rawpy(path, key).RawPy()
+    try:
+        raw.open_file(str(path))
+        sizes = raw.sizes
+        rows, cols = (sizes.width, sizes.height) if sizes.flip in (5, 6) else (sizes.height, sizes.width)
+        return (rows, cols, 1 if raw.num_colors == 1 else 3), np.dtype(np.uint16)
+    finally:
+        raw.close()
+
+
+def _read_raw(path, key):
+    """A raw file decoded linearly (``_RAW_DECODING``), demosaiced to RGB or, from a sensor without colours, grey."""
+    rawpy = _rawpy(path, key)
+    options = dict(_RAW_DECODING, output_color=rawpy.ColorSpace.raw)
+    with rawpy.imread(str(path)) as raw:
+        image = raw.postprocess(**options)
+    return image[..., 0] if image.shape[-1] == 1 else image
+
+
+def clip_level(path, key, dtype):
+    """The value at which a sample of the image at ``path`` clips: a raw file's white level, an integer type's
+    largest value; None for float samples."""
+    if path.suffix.lower() in RAW_SUFFIXES:
+        raw = _rawpy(path, key).RawPy()
+        try:
+            raw.open_file(str(path))
+            return float(raw.white_level)
+        finally:
+            raw.close()
+    return None if dtype.kind == "f" else float(np.iinfo(dtype).max)
+
+
 def image_format(sets, table="patterns"):
-    """Shape and type of the first image of ``(images, full)`` sets; every other must match it."""
+    """Shape, type and ``clip_level`` of the first image of ``(images, full)`` sets; every other must match it."""
     first = None
     for images, full in sets:
         for path in images + (() if full is None else (full,)):
             key = f"{table}.full" if path == full else f"{table}.images"
             shape, dtype = probe(path, key)
             if first is None:
-                first, name = (shape, dtype), path.name
+                first, name, clip = (shape, dtype), path.name, clip_level(path, key, dtype)
             elif (shape, dtype) != first:
                 raise CaptureError(f"{path}: {key}: is {describe(shape, dtype)}, the first image {name} is {describe(*first)}")
-    return first
+    return first + (clip,)

@@ -197,10 +197,9 @@ def _sweep(r, folder, sweep, kind):
         for i, names in enumerate(sets))
 
 
-def _camera(r, camera, dtype):
+def _camera(r, camera, clip):
     black = r.number(camera, "camera", "black_level", required=False, low=(0.0, True), default=0.0)
-    default = None if dtype.kind == "f" else float(np.iinfo(dtype).max)
-    saturation = r.number(camera, "camera", "saturation", required=False, default=default)
+    saturation = r.number(camera, "camera", "saturation", required=False, default=clip)
     if saturation is not None and saturation <= black:
         r.fail("camera.saturation", f"must be above camera.black_level = {black:g}, got {saturation:g}")
     return black, saturation
@@ -263,9 +262,10 @@ def _frames(r, folder, camera, black_given, shape):
 def read_description(path, image_format):
     """Check ``capture.toml`` at ``path``; return the keyword arguments of ``Capture``.
 
-    ``image_format(sets, table)`` gives ``(shape, dtype)`` of the images of
-    every ``(images, full)`` set (or ``(None, float32)`` when they are not
-    checked); the frame shape bounds the region, the sample type sets the
+    ``image_format(sets, table)`` gives ``(shape, dtype, clip)`` of the images
+    of every ``(images, full)`` set (or ``(None, float32, None)`` when they
+    are not checked); the frame shape bounds the region, ``clip`` (where a
+    sample clips: the type's largest value, a raw file's white level) is the
     default saturation.
     """
     folder = path.parent
@@ -285,8 +285,8 @@ def read_description(path, image_format):
         positions, sets = _sweep(r, folder, r.table(data, "sweep"), kind)
     else:
         sets = sets[0]
-    shape, dtype = image_format(sets, "sweep" if swept else "patterns")
-    black, saturation = _camera(r, camera, dtype)
+    shape, dtype, clip = image_format(sets, "sweep" if swept else "patterns")
+    black, saturation = _camera(r, camera, clip)
     response, rectify = _response(r, camera, dtype), _rectify(r, camera)
     dark, flat = _frames(r, folder, camera, "black_level" in camera, shape)
     grid = rectify.shape if rectify is not None else None if shape is None else shape[:2]
