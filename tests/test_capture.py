@@ -191,7 +191,7 @@ REFUSALS = {
     "absolute path": (edit('"b.tiff"]', '"/tmp/b.tiff"]'), "leaves the capture folder"),
     "missing image": (edit('"b.tiff"]', '"c.tiff"]'), "missing image"),
     "missing full image": (edit('full = "full.tiff"', 'full = "none.tiff"'), "patterns.full"),
-    "not an image name": (edit('"b.tiff"]', '"capture.toml"]'), "not a PNG, TIFF or OpenEXR"),
+    "not an image name": (edit('"b.tiff"]', '"capture.toml"]'), "not a PNG, TIFF, OpenEXR or camera raw"),
 }
 
 

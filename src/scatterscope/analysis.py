@@ -30,6 +30,7 @@ from .fit import (
     landscape,
     separated_components,
 )
+from .limits import check
 from .medium import Medium
 from .separate import separate
 from .transport import render_bounces
@@ -122,14 +123,15 @@ class Result:
     unit : {"1/mm", "1/px"}
         The capture's: 1/mm when it gives a pixel size.
     pixel_size : float
-        A pixel's length in the unit's length, mm (1 for 1/px): ``coefficient [1/px] = coefficient [unit] * pixel_size``.
+        A pixel's length in the unit's length, mm (camera px for 1/px; more than 1 when binned):
+        ``coefficient [1/px] = coefficient [unit] * pixel_size``.
     estimator : str
         The separation estimator used.
     seconds : dict
         Time per stage, s (summed over the channels).
     model : {"plane", "slab"}
     capture : Capture
-        What was analysed.
+        What was analysed, on the grid of the result (``Capture.binned`` when binned).
     options : dict
         ``analyze``'s options, its defaults filled in (``result.json``'s ``inputs``).
     """
@@ -234,6 +236,13 @@ def _decomposition(forward, estimate, geometry, slab):
                           lightfields=True)
 
 
+def _quantum(capture):
+    """The camera's step in an image of ``capture``: 1 DN for integers, shared by a binned block's pixels."""
+    if capture.dtype.kind == "f":
+        return 0.0
+    return 1.0 if capture.binning is None else 1.0 / capture.binning[0] ** 2
+
+
 def _channel(single, multiple, variances, samples, geometry, patterns, estimator, blur, quantum, strict, progress,
              model, slab, seconds, compare):
     """One channel's analysis; ``seconds`` gets the time of each stage."""
@@ -305,6 +314,26 @@ def capture_slab(capture, index=1.0):
                 float(index))
 
 
+ANALYSIS_PIXELS = 6400  # the fit's cost grows faster than its pixels: a larger region is binned to this many or fewer
+
+
+def analysis_binning(capture, pixels=ANALYSIS_PIXELS):
+    """The binning ``analyze`` chooses for ``capture``: the smallest factor that brings its region to ``pixels`` or
+    fewer, as long as the stripes stay 2 px wide or more (the separation resolves them per pixel); 1 when it fits.
+
+    Parameters
+    ----------
+    capture : Capture
+    pixels : int
+        The most pixels of the region the fit is given.
+    """
+    nx, ny = capture.geometry.nx, capture.geometry.ny
+    factor = 1
+    while (nx // factor) * (ny // factor) > pixels:
+        factor += 1
+    return max(1, min(factor, int(capture.width_px // 2)))
+
+
 def options_with_defaults(given):
     """``analyze``'s keyword options with its defaults filled in, so that the same analysis is recorded alike
     (``result.json``'s ``inputs``).
@@ -325,7 +354,7 @@ def options_with_defaults(given):
 
 
 def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, progress=None, compare=False,
-            refractive_index=1.0):
+            refractive_index=1.0, binning=None):
     """Analyse every channel of ``capture`` (paper Sec. 5, with the separation modelled).
 
     Parameters
@@ -351,18 +380,33 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
     refractive_index : float
         The slab's liquid under an air surface (``transport.slab.Slab``);
         1, index-matched, by default.
+    binning : int, optional
+        Average blocks of ``binning`` x ``binning`` pixels before the
+        analysis (``Capture.binned``); by default ``analysis_binning``'s
+        choice, 1 for a region of ``ANALYSIS_PIXELS`` or fewer. The result is
+        on the binned grid (``Result.capture``); its coefficients stay in the
+        capture's unit.
 
     Returns
     -------
     Result
     """
     options = options_with_defaults({"model": model, "estimator": estimator, "blur": blur, "strict": strict,
-                                     "compare": compare, "refractive_index": refractive_index})
+                                     "compare": compare, "refractive_index": refractive_index, "binning": binning})
+    if binning is not None and (isinstance(binning, bool) or not isinstance(binning, int) or binning < 1):
+        raise ValueError(f"binning must be a whole number of pixels, 1 or more, got {binning!r}")
     if not isinstance(capture, Capture):
         capture = read_capture(capture)
     if capture.sweep is not None:
         raise AnalysisError("a swept capture holds an inhomogeneous object: separate it (scatterscope separate); "
                             "the analysis fits one homogeneous medium")
+    factor = analysis_binning(capture) if binning is None else binning
+    try:
+        capture = capture.binned(factor)
+    except ValueError as exc:
+        raise AnalysisError(f"{capture.folder}: {exc}") from None
+    check("analysis_pixels", capture.geometry.nx * capture.geometry.ny,
+          f"{capture.folder}: the region's pixels after binning by {factor} (--binning)")
     progress = progress or (lambda fraction, message: None)
     slab = capture_slab(capture, refractive_index)
     if model == "auto":
@@ -392,7 +436,7 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
         variances = [None if v is None else v[..., c].astype(float) for v in (sep.single_var, sep.multiple_var)]
         channels.append(_channel(sep.single[..., c].astype(float), sep.multiple[..., c].astype(float), variances,
                                  samples[..., c], capture.geometry, patterns, estimator, blur,
-                                 0.0 if capture.dtype.kind == "f" else 1.0, strict, report, model, slab, seconds,
+                                 _quantum(capture), strict, report, model, slab, seconds,
                                  compare))
     progress(1.0, "done")
     pixel_size = capture.to_px(1.0)

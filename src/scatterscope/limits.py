@@ -28,6 +28,8 @@ LIMITS = {
     "g": 0.99,  # |g|: the phase function's tables resolve lobes down to about 1 degree
     "workers": 1024,  # batch --workers: local worker processes (each of them a Python process, ~150 MB)
     "threads": 1024,  # batch --threads-per-worker
+    "analysis_pixels": 76_800,  # the region analyze fits, after its binning (320 x 240): 1.6 GB were measured at 160 x 120
+    "binning": 256,  # analyze --binning: pixels per block side
 }
 
 

@@ -85,8 +85,21 @@ def result_record(result, capture):
             "estimator": result.estimator, "pixel_size_mm": capture.pixel_size_mm, "interval_method": INTERVAL_METHOD,
             "geometry": {"region": list(geo.region), "entry": [list(p) for p in geo.entry],
                          "direction_deg": geo.direction_deg, "shape": list(geo.shape)},
+            "grid": grid_record(capture),
             "channels": channels, "presets": presets_record(channels, result.unit),
             "seconds": {k: round(v, 3) for k, v in result.seconds.items()}}
+
+
+def grid_record(capture):
+    """The grid the result is on (``result.json``'s ``grid``): ``geometry`` and every image, blur and distance in px
+    are on it. It is the capture's medium grid (``medium_shape``) binned by ``binning`` over ``window`` (in the medium
+    grid's px), each pixel ``pixel_size`` long (mm, or camera px without a pixel size)."""
+    if capture.binning is None:
+        factor, medium = 1, capture.shape
+    else:
+        factor, medium = capture.binning[0], capture.rectify.shape if capture.rectify is not None else capture.raw_shape
+    return {"binning": factor, "pixel_size": capture.pixel_length, "window": list(capture.window),
+            "medium_shape": list(medium)}
 
 
 def summary_text(record, truth=None):
@@ -94,6 +107,11 @@ def summary_text(record, truth=None):
     unit = record["unit"]
     lines = [f"scatterscope analyze: {record['capture']} ({record['estimator']} separation, {record['model']} model), "
              f"{sum(record['seconds'].values()):.1f} s"]
+    grid = record["grid"]
+    if grid["binning"] > 1:
+        size = f"{grid['pixel_size']:g} mm" if record["pixel_size_mm"] else f"{grid['pixel_size']} camera px"
+        lines.append(f"binned {grid['binning']} x {grid['binning']} before the analysis: {record['geometry']['shape'][1]} x "
+                     f"{record['geometry']['shape'][0]} px of {size} (--binning 1 keeps every pixel)")
     for ch in record["channels"]:
         compared = ch.get("compared", {})
         head = f" channel {ch['channel']}   {'corrected [95 % interval]':34s}  {'naive (paper)':>13s}"
@@ -127,7 +145,7 @@ def _figures(folder, record):
     from .geometry import Geometry
 
     geo = Geometry(**{k: (tuple(map(tuple, v)) if k == "entry" else v) for k, v in record["geometry"].items()})
-    px = record["pixel_size_mm"] or 1.0
+    px = record["grid"]["pixel_size"]
     length = "mm" if record["pixel_size_mm"] else "px"
     out = folder / "figures"
     out.mkdir(exist_ok=True)

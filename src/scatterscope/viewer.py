@@ -173,7 +173,7 @@ def build_viewer(folder):
     for data in read_viewer_data(folder / "viewer.h5"):
         channels.append({"attrs": {k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in data["attrs"].items()},
                          "arrays": {k: _packed(v) for k, v in data.items() if k != "attrs"}})
-    payload = {"unit": record["unit"], "pixel_size": record["pixel_size_mm"] if record["unit"] == "1/mm" else 1.0,
+    payload = {"unit": record["unit"], "pixel_size": record["grid"]["pixel_size"],
                "model": record["model"], "capture": record["capture"],
                "estimator": record["estimator"], "channels": channels,
                "maps": {"seq": _colour_map("cividis"), "div": _colour_map("PuOr_r")}}

@@ -119,7 +119,9 @@ class Capture:
     rectify : Rectify or None
         The homography onto the medium grid, whose shape is then ``shape``.
     raw_shape : (rows, cols) or None
-        The images' own shape on disk (``shape`` unless rectified).
+        The images' own shape on disk (``shape`` unless rectified or binned).
+    binning : (factor, x0, y0) or None
+        Set by ``binned``: the blocks' side and their origin on the medium grid.
     """
 
     folder: Path
@@ -144,6 +146,7 @@ class Capture:
     response: object = "linear"
     rectify: Rectify | None = None
     raw_shape: tuple | None = None
+    binning: tuple | None = None
 
     def slices(self):
         """``(position_mm, Capture)`` per cross-section: one, at ``None``, unless swept."""
@@ -158,18 +161,64 @@ class Capture:
 
     @property
     def unit(self):
-        """Unit of the coefficients the user gives and gets: ``1/mm`` or ``1/px``."""
+        """Unit of the coefficients the user gives and gets: ``1/mm`` or ``1/px`` (the camera's pixels)."""
         return "1/px" if self.pixel_size_mm is None else "1/mm"
 
+    @property
+    def pixel_length(self):
+        """Side of one pixel of ``shape`` in the unit's length: mm, or camera pixels (more than 1 when binned)."""
+        if self.pixel_size_mm is not None:
+            return self.pixel_size_mm
+        return 1 if self.binning is None else self.binning[0]
+
     def to_px(self, coefficient):
-        """Convert a coefficient from the capture's unit to 1/px (model.md).
+        """Convert a coefficient from the capture's unit to 1/px of ``shape`` (model.md).
 
         Parameters
         ----------
         coefficient : float
             Per the capture's ``unit`` (1/mm with a pixel size).
         """
-        return coefficient if self.pixel_size_mm is None else coefficient * self.pixel_size_mm
+        return coefficient * self.pixel_length
+
+    def binned(self, factor):
+        """This capture read on a grid ``factor`` times coarser: each pixel the mean of a block of the region.
+
+        The blocks start at the region's corner nearest the entry, so the
+        entry keeps its wall; the rows and columns on the far sides that fill
+        no block are left out (``window``). A block with a saturated pixel is
+        saturated. Geometry, stripe width and pixel size follow.
+
+        Parameters
+        ----------
+        factor : int
+            Pixels per block side; 1 returns this capture.
+        """
+        if factor == 1:
+            return self
+        if self.binning is not None or self.sweep is not None:
+            raise ValueError("only a capture of one cross-section, not yet binned, can be binned")
+        x0, y0, x1, y1 = self.geometry.region
+        nx, ny = (x1 - x0) // factor, (y1 - y0) // factor
+        if nx < 2 or ny < 2:
+            raise ValueError(f"binning by {factor} leaves the region {list(self.geometry.region)} under 2 x 2 px")
+        (ax, ay), (bx, by) = self.geometry.entry
+        left = x1 - x0 - nx * factor if (ax + bx) / 2 > (x0 + x1) / 2 else 0  # the far side's columns go
+        top = y1 - y0 - ny * factor if (ay + by) / 2 > (y0 + y1) / 2 else 0
+        ox, oy = x0 + left, y0 + top
+        entry = tuple(((x - ox) / factor, (y - oy) / factor) for x, y in self.geometry.entry)
+        geometry = Geometry((0, 0, nx, ny), entry, self.geometry.direction_deg, (ny, nx))
+        return replace(self, geometry=geometry, shape=(ny, nx), width_px=self.width_px / factor,
+                       pixel_size_mm=None if self.pixel_size_mm is None else self.pixel_size_mm * factor,
+                       raw_shape=self.raw_shape or self.shape, binning=(factor, ox, oy))
+
+    @property
+    def window(self):
+        """``(x0, y0, x1, y1)``: the part of the medium grid this capture reads (all of it unless binned)."""
+        if self.binning is None:
+            return (0, 0, self.shape[1], self.shape[0])
+        factor, ox, oy = self.binning
+        return (ox, oy, ox + factor * self.shape[1], oy + factor * self.shape[0])
 
     @property
     def shift_px(self):
@@ -205,8 +254,17 @@ class Capture:
             image /= self._flat
         if self.rectify is not None:
             image, saturated = self.rectify.resample(image, saturated)
+        if self.binning is not None:
+            image, saturated = self._blocks(image), self._blocks(saturated).any(axis=(1, 3))
+            image = image.mean(axis=(1, 3), dtype=np.float64).astype(np.float32)
         image[saturated] = np.nan
         return image, saturated
+
+    def _blocks(self, image):
+        """``image``'s window as ``(rows, factor, cols, factor, channels)`` blocks."""
+        factor, (x0, y0, x1, y1) = self.binning[0], self.window
+        rows, cols = self.shape
+        return image[y0:y1, x0:x1].reshape(rows, factor, cols, factor, image.shape[-1])
 
     def _decoded(self, path, key):
         """The samples of one image file, ``(rows, cols, channels)`` of the images' shape and type, all finite."""

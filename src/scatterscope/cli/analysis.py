@@ -7,12 +7,12 @@ import json
 import sys
 from pathlib import Path
 
-from ..analysis import analyze
+from ..analysis import ANALYSIS_PIXELS, analyze
 from ..capture import read_capture
 from ..limits import LIMITS
 from ..report import build_report, summary_text
 from ..store import check_output
-from ._args import UsageError, blur, index_arg
+from ._args import UsageError, blur, count, index_arg
 
 
 def add_parsers(sub):
@@ -43,6 +43,9 @@ def add_analysis_options(a):
     index_arg(a)
     a.add_argument("--compare", action=argparse.BooleanOptionalAction, default=False,
                    help="with the slab model, fit the paper's plane model beside it too (default: not; it costs 1-4 s)")
+    a.add_argument("--binning", type=count("binning"), metavar="N",
+                   help=f"average N x N pixel blocks before the analysis (default: a region over "
+                        f"{ANALYSIS_PIXELS} px is binned to that many or fewer; 1: never)")
 
 
 def add_report_parser(sub):
@@ -79,7 +82,7 @@ class _Progress:
 def analysis_options(args):
     """The options of ``analysis.analyze`` that the command line sets (``analyze``, ``batch``)."""
     return {"model": args.model, "estimator": args.estimator, "blur": args.blur, "compare": args.compare,
-            "refractive_index": args.refractive_index}
+            "refractive_index": args.refractive_index, "binning": args.binning}
 
 
 def run_analyze(args):
