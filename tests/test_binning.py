@@ -65,6 +65,10 @@ def test_the_chosen_factor_bins_a_large_region_while_its_stripes_stay_2_px_wide(
     factor = analysis_binning(big)
     assert (512 // factor) ** 2 <= ANALYSIS_PIXELS < (512 // (factor - 1)) ** 2
     assert analysis_binning(replace(big, width_px=4.0)) == 2  # stripes of 2 px after it
+    # unless that leaves more than the limit: 4096 x 3000 with 4-px stripes is binned to 320 x 240 or fewer
+    camera = replace(big, geometry=Geometry((0, 0, 4096, 3000), ((0.0, 100.0), (0.0, 2900.0))), shape=(3000, 4096), width_px=4.0)
+    factor = analysis_binning(camera)
+    assert (4096 // factor) * (3000 // factor) <= LIMITS["analysis_pixels"] < (4096 // (factor - 1)) * (3000 // (factor - 1))
 
 
 @pytest.mark.parametrize("which", [0, 1], ids=["1/mm", "1/px"])
@@ -82,7 +86,8 @@ def test_binning_by_2_agrees_with_the_full_grid_in_the_captures_unit(captures, t
         # and the two analyses agree within their intervals
         assert abs(getattr(b, name) - getattr(f, name)) <= (hi - lo) / 2 + (fhi - flo) / 2, (name, (lo, hi), (flo, fhi))
     record = binned.save(tmp_path / "an", report=False)
-    assert record["grid"] == {"binning": 2, "pixel_size": 2 * full.pixel_size, "window": [0, 0, 48, 36], "medium_shape": [36, 48]}
+    assert record["grid"] == {"binning": 2, "pixel_size": 2 * full.pixel_size, "window": [0, 0, 48, 36], "medium_shape": [36, 48],
+                              "stripe_width_px": 2.0}
     assert json.loads((tmp_path / "an" / "result.json").read_text())["geometry"]["shape"] == [18, 24]
 
 

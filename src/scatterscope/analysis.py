@@ -30,7 +30,7 @@ from .fit import (
     landscape,
     separated_components,
 )
-from .limits import check
+from .limits import LIMITS, check
 from .medium import Medium
 from .separate import separate
 from .transport import render_bounces
@@ -319,7 +319,8 @@ ANALYSIS_PIXELS = 6400  # the fit's cost grows faster than its pixels: a larger 
 
 def analysis_binning(capture, pixels=ANALYSIS_PIXELS):
     """The binning ``analyze`` chooses for ``capture``: the smallest factor that brings its region to ``pixels`` or
-    fewer, as long as the stripes stay 2 px wide or more (the separation resolves them per pixel); 1 when it fits.
+    fewer, as long as the stripes stay 2 px wide or more (the separation resolves them per pixel), and at least the
+    factor that keeps it within ``LIMITS["analysis_pixels"]``; 1 when it fits.
 
     Parameters
     ----------
@@ -327,11 +328,13 @@ def analysis_binning(capture, pixels=ANALYSIS_PIXELS):
     pixels : int
         The most pixels of the region the fit is given.
     """
-    nx, ny = capture.geometry.nx, capture.geometry.ny
-    factor = 1
-    while (nx // factor) * (ny // factor) > pixels:
-        factor += 1
-    return max(1, min(factor, int(capture.width_px // 2)))
+    def smallest(most):
+        factor = 1
+        while (capture.geometry.nx // factor) * (capture.geometry.ny // factor) > most:
+            factor += 1
+        return factor
+
+    return max(1, min(smallest(pixels), int(capture.width_px // 2)), smallest(LIMITS["analysis_pixels"]))
 
 
 def options_with_defaults(given):

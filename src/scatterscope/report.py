@@ -93,13 +93,14 @@ def result_record(result, capture):
 def grid_record(capture):
     """The grid the result is on (``result.json``'s ``grid``): ``geometry`` and every image, blur and distance in px
     are on it. It is the capture's medium grid (``medium_shape``) binned by ``binning`` over ``window`` (in the medium
-    grid's px), each pixel ``pixel_size`` long (mm, or camera px without a pixel size)."""
+    grid's px), each pixel ``pixel_size`` long (mm, or camera px without a pixel size); the stripes are
+    ``stripe_width_px`` of its px wide."""
     if capture.binning is None:
         factor, medium = 1, capture.shape
     else:
         factor, medium = capture.binning[0], capture.rectify.shape if capture.rectify is not None else capture.raw_shape
     return {"binning": factor, "pixel_size": capture.pixel_length, "window": list(capture.window),
-            "medium_shape": list(medium)}
+            "medium_shape": list(medium), "stripe_width_px": capture.width_px}
 
 
 def summary_text(record, truth=None):

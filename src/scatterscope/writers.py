@@ -95,7 +95,8 @@ def write_analysis(folder, result, capture, inputs=None, report=True):
         name = "lightfield.h5" if len(channels) == 1 else f"lightfield_{'RGB'[c]}.h5"
         write_lightfield(folder / name, ch.bounces, ch.sigma_s_px, pixel_size=result.pixel_size,
                          attrs={"unit": result.unit, "method": "solver" if result.model == "plane" else "Monte Carlo",
-                                "scale_c": ch.estimate.c, "note": "multiply L and images by scale_c for the capture's units"})
+                                "scale_c": ch.estimate.c, "note": "multiply L and images by scale_c for the capture's units",
+                                "binning": record["grid"]["binning"], "window": record["grid"]["window"]})
     write_viewer_data(folder / "viewer.h5", [viewer_arrays(ch, ch.bounces.geometry) for ch in channels])
     if report:
         build_report(folder)
