@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import subprocess
 import sys
@@ -71,14 +72,20 @@ def enlarged(base, k, folder, png=False):
     return folder
 
 
-def analyse(capture, out, report, extra=()):
+def measured(argv, src=None):
+    """``scatterscope ARGV`` in a process of its own (with ``src`` first on its path: another commit's tree):
+    wall seconds and peak resident MB."""
     start = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", CHILD, "analyze", str(capture), "--out", str(out), "--force", *extra]
-                          + ([] if report else ["--no-report"]), capture_output=True, text=True)
+    env = None if src is None else {**os.environ, "PYTHONPATH": str(src)}
+    done = subprocess.run([sys.executable, "-c", CHILD, *map(str, argv)], capture_output=True, text=True, env=env)
     wall = time.perf_counter() - start
     if done.returncode != 0:
-        raise SystemExit(f"analyze {capture} failed: {done.stderr.strip().splitlines()[-1]}")
-    peak_mb = int(done.stderr.strip().splitlines()[-1].split()[1]) / 1024
+        raise SystemExit(f"scatterscope {' '.join(map(str, argv))} failed: {done.stderr.strip().splitlines()[-1]}")
+    return wall, int(done.stderr.strip().splitlines()[-1].split()[1]) / 1024
+
+
+def analyse(capture, out, report, extra=()):
+    wall, peak_mb = measured(["analyze", capture, "--out", out, "--force", *extra] + ([] if report else ["--no-report"]))
     return wall, peak_mb, json.loads((out / "result.json").read_text())
 
 

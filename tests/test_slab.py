@@ -9,7 +9,7 @@ import tifffile
 
 from scatterscope import Geometry, Medium
 from scatterscope.phase import henyey_greenstein
-from scatterscope.transport.slab import Slab, render_slab, slab_single
+from scatterscope.transport.slab import Slab, render_slab, slab_orders, slab_single
 
 GEO = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), 0.0)
 
@@ -113,6 +113,16 @@ def test_a_thinner_tail_changes_only_the_noise():
     z = (total(thin) - total(plain)) / np.hypot(noise(thin), noise(plain)).clip(1e-300)
     assert np.all(np.abs(z[1:]) < 4), z
     assert np.all(noise(thin)[4:] > 1.5 * noise(plain)[4:])  # the tail is noisier, as it should be
+
+
+def test_the_orders_of_a_large_region_come_from_a_coarser_one_of_the_same_tank():
+    # 160 x 120 px of 0.25 mm: counted on 80 x 60 px of 0.5 mm, the same tank, medium and sheet in mm
+    geo = Geometry((0, 0, 160, 120), ((0.0, 20.0), (0.0, 100.0)), 20.0)
+    medium, slab = Medium(0.125, 0.9, 0.5), Slab(16.0, (6.0, 10.0))
+    coarse = slab_orders(medium, geo, slab=slab, most=80)
+    fine = slab_orders(medium, geo, slab=slab, most=80, pixels=10**9)
+    # the count rests on one order's share crossing 1e-4 in a 40000-photon run: one order either way is its noise
+    assert 10 < fine < 80 and abs(coarse - fine) <= 1, (coarse, fine)
 
 
 def test_fresnel_reflectance():

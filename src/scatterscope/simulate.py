@@ -289,11 +289,16 @@ def _light(medium, geometry, patterns, black, *, tol=1e-5, max_bounces=200, n_an
     return (1.0 - black) * lit + black * full.sum(axis=0), full
 
 
+_TALLY_BYTES = 2**30
+
+
 def _slab_light(medium, geometry, patterns, black, slab, photons, seed, tol):
     """``_light`` for the tank: one Monte Carlo run tallies every pattern and the full illumination."""
     orders = slab_orders(medium, geometry, slab=slab, tol=tol, most=200)
+    # the images need no noise estimate: fewer batches (of 16) where their tallies would pass _TALLY_BYTES
+    batch = 8 * geometry.nx * geometry.ny * (len(patterns) + 1) * orders
     runs = render_slab(medium, geometry, slab=slab, bounces=orders, pattern=list(patterns) + [None],
-                       photons=photons, seed=_SIMULATION_STREAM + int(seed))
+                       photons=photons, seed=_SIMULATION_STREAM + int(seed), batches=int(np.clip(_TALLY_BYTES // batch, 2, 16)))
     full = runs[-1].images(medium.sigma_s)
     lit = np.stack([r.total(medium.sigma_s) for r in runs[:-1]])
     return (1.0 - black) * lit + black * full.sum(axis=0), full

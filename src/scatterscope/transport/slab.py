@@ -38,6 +38,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..geometry import Geometry
 from ..limits import check_memory
 from ..medium import Medium, bounce_weights
 from ..phase import henyey_greenstein
@@ -197,6 +198,17 @@ def _tally(sigma_t, geometry, slab, g, bounces, table, photons, seeds, batches, 
     return out, fields, per_batch
 
 
+def _coarser(medium, geometry, slab, factor):
+    """The same tank and medium on pixels ``factor`` times larger (the region rounded up)."""
+    (ex, ey), _ = geometry.local_entry()
+    (ax, ay), (bx, by) = geometry.entry
+    entry = ((ex / factor, ey / factor), ((ex + bx - ax) / factor, (ey + by - ay) / factor))
+    region = (0, 0, math.ceil(geometry.nx / factor), math.ceil(geometry.ny / factor))
+    sheet = None if slab.sheet is None else tuple(v / factor for v in slab.sheet)
+    return (Medium(medium.sigma_t * factor, medium.albedo, medium.g), Geometry(region, entry, geometry.direction_deg),
+            replace(slab, height=slab.height / factor, sheet=sheet))
+
+
 def render_slab(medium, geometry, *, slab, bounces=6, pattern=None, photons=1_000_000, seed=0, batches=16,
                 exact_first=True, lightfields=0, n_angles=32, tail=None, keep_batches=False):
     """Bounce images of the slab at ``sigma_s = 1``: ``I_1`` exact, ``I_2..I_K`` by Monte Carlo.
@@ -274,8 +286,14 @@ def render_slab(medium, geometry, *, slab, bounces=6, pattern=None, photons=1_00
     return results if many else results[0]
 
 
-def slab_orders(medium, geometry, *, slab, tol=1e-4, most=60):
-    """Orders until one holds at most ``tol`` of the light of ``medium`` (1/px), plus two; a quick Monte Carlo."""
+def slab_orders(medium, geometry, *, slab, tol=1e-4, most=60, pixels=6400):
+    """Orders until one holds at most ``tol`` of the light of ``medium`` (1/px), plus two; a quick Monte Carlo.
+
+    The light of an order summed over the image does not depend on the pixels, so a region of more than ``pixels``
+    is rendered on a coarser one of the same tank (its tallies, ``most`` images a batch, would grow with it).
+    """
+    if geometry.nx * geometry.ny > pixels:
+        medium, geometry, slab = _coarser(medium, geometry, slab, math.ceil(math.sqrt(geometry.nx * geometry.ny / pixels)))
     light = render_slab(medium, geometry, slab=slab, bounces=most, photons=40_000)
     light = light.images(medium.sigma_s).sum(axis=(1, 2))
     share = light / np.cumsum(light)
