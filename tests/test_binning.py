@@ -91,6 +91,12 @@ def test_binning_by_2_agrees_with_the_full_grid_in_the_captures_unit(captures, t
     assert json.loads((tmp_path / "an" / "result.json").read_text())["geometry"]["shape"] == [18, 24]
 
 
+def test_stripes_binned_under_2_px_are_named_in_every_channels_diagnostics(captures):
+    result = analyze(captures[0], binning=3, strict=False)  # 4-px stripes become 1.3 px
+    assert result.channels[0].diagnostics[0].startswith("binned by 3, the stripes are 1.3 px wide")
+    assert not any("binned" in d for d in analyze(captures[0], binning=2).channels[0].diagnostics)
+
+
 def test_a_region_beyond_the_limit_after_binning_is_refused_before_it_is_read(captures, tmp_path, capsys, monkeypatch):
     cap = captures[0]
     monkeypatch.setitem(LIMITS, "analysis_pixels", 500)  # 48 x 36 = 1728 px; binned by 2, 432

@@ -441,6 +441,10 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
                                  samples[..., c], capture.geometry, patterns, estimator, blur,
                                  _quantum(capture), strict, report, model, slab, seconds,
                                  compare))
+    if capture.binning is not None and capture.width_px < 2.0:
+        for ch in channels:  # docs/analysis.md: 1-px binned stripes biased sigma_t and g by 0.4 % and 0.02
+            ch.diagnostics.insert(0, f"binned by {factor}, the stripes are {capture.width_px:.2g} px wide: under 2 px the "
+                                     "separation blurs them and the estimates may be biased")
     progress(1.0, "done")
     pixel_size = capture.to_px(1.0)
     return Result([ch.in_unit(pixel_size, capture.unit) for ch in channels], capture.unit, pixel_size, estimator, seconds,
