@@ -106,7 +106,9 @@ def _board(shape=(84, 100)):
     return np.clip(image * 65535, 0, 65535).astype(np.uint16)
 
 
-def test_an_oblique_camera_calibrated_and_initialised_gives_the_straight_capture_s_medium(tmp_path, capsys):
+@pytest.mark.parametrize("margin", [0, 1], ids=["board-is-grid", "1-mm-margin"])
+def test_an_oblique_camera_calibrated_and_initialised_gives_the_straight_capture_s_medium(tmp_path, capsys, margin):
+    # with a margin the grid reaches beyond the tank (2 px of 0.5 mm a side): the board's outline is the region
     straight = tmp_path / "straight"
     assert main(["simulate", *MEDIUM, "--size", "32x24", "--seed", "5", "--out", str(straight)]) == 0
     truth = tomllib.loads((straight / "capture.toml").read_text())
@@ -118,16 +120,19 @@ def test_an_oblique_camera_calibrated_and_initialised_gives_the_straight_capture
         raw = _through_camera(tifffile.imread(path).astype(float) - black) + black
         iio.imwrite(lab / f"cam_{path.stem}.png", np.clip(np.rint(raw), 0, 65535).astype(np.uint16))
     assert main(["calibrate", str(lab / "board.png"), "--board", "8x6", "--square-mm", "2", "--pixel-size", "0.5",
-                 "--out", str(tmp_path / "rig.toml")]) == 0
-    rectify = tomllib.loads((tmp_path / "rig.toml").read_text())["camera"]["rectify"]
-    assert rectify["size"] == [32, 24]
+                 "--margin-mm", str(margin), "--out", str(tmp_path / "rig.toml")]) == 0
+    calibrated = tomllib.loads((tmp_path / "rig.toml").read_text())
+    rectify, shift = calibrated["camera"]["rectify"], 2 * margin
+    assert rectify["size"] == [32 + 2 * shift, 24 + 2 * shift]
+    assert calibrated["medium"]["region"] == [shift, shift, 32 + shift, 24 + shift]
     grid = np.array(rectify["matrix"]) @ np.array([[10.5, 20.5, 1.0], [70.5, 60.5, 1.0]]).T
-    np.testing.assert_allclose((grid[:2] / grid[2]).T, [(CAMERA @ [x, y, 1])[:2] / (CAMERA @ [x, y, 1])[2]
+    np.testing.assert_allclose((grid[:2] / grid[2]).T, [(CAMERA @ [x, y, 1])[:2] / (CAMERA @ [x, y, 1])[2] + shift
                                                          for x, y in ((10.5, 20.5), (70.5, 60.5))], atol=0.2)
     assert main(["init", str(lab), "--images", "cam_stripe_*.png", "--full", "cam_full.png", "--rectify",
                  str(tmp_path / "rig.toml"), "--black-level", str(black), "--projector-black", "0.01"]) == 0
     found = tomllib.loads((lab / "capture.toml").read_text())
-    np.testing.assert_allclose(found["light"]["entry"], truth["light"]["entry"], atol=0.5)
+    assert found["medium"]["region"] == [shift, shift, 32 + shift, 24 + shift]
+    np.testing.assert_allclose(found["light"]["entry"], np.array(truth["light"]["entry"]) + shift, atol=0.5)
     assert found["light"]["direction_deg"] == pytest.approx(0.0, abs=0.5)
     assert found["patterns"]["width_px"] == pytest.approx(4.0, rel=0.02)
     for folder, out in ((straight, tmp_path / "a1"), (lab, tmp_path / "a2")):

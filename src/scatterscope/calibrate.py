@@ -7,7 +7,8 @@ their places on a grid of ``pixel_mm`` pixels covering the board's outline
 (origin at its outer corner nearest the raw image's top left), widened by
 ``margin_mm`` on every side. Coordinates are continuous on both sides, pixel
 ``(x, y)`` covering ``[x, x + 1) x [y, y + 1)`` (OpenCV's corners are shifted
-by half a pixel to it). The result is ``capture.toml``'s ``[camera.rectify]``.
+by half a pixel to it). The result is ``capture.toml``'s ``[camera.rectify]``,
+and the board's outline on the grid, the tank's walls, its ``medium.region``.
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ class CalibrationError(ValueError):
 
 @dataclass(frozen=True)
 class Calibration:
-    """The homography ``matrix`` (raw px to grid px), the grid ``size`` (width, height), the reprojection error."""
+    """The homography ``matrix`` (raw px to grid px), the grid ``size`` (width, height), the reprojection error, and
+    ``region``: the grid pixels inside the board's outline, which lies on the tank's walls (``[x0, y0, x1, y1]``)."""
 
     matrix: np.ndarray
     size: tuple[int, int]
@@ -36,11 +38,14 @@ class Calibration:
     corners: np.ndarray  # detected inner corners, raw px, (n, 2)
     rms_px: float
     worst_px: float
+    region: tuple[int, int, int, int]
 
     def table(self):
-        """``[camera]`` with its pixel size and the ``[camera.rectify]`` table, for ``capture.toml``."""
+        """``[camera]`` with its pixel size and the ``[camera.rectify]`` table, and ``[medium]`` with the region,
+        for ``capture.toml``."""
         return {"camera": {"pixel_size_mm": self.pixel_mm,
-                           "rectify": {"matrix": self.matrix.tolist(), "size": list(self.size)}}}
+                           "rectify": {"matrix": self.matrix.tolist(), "size": list(self.size)}},
+                "medium": {"region": list(self.region)}}
 
 
 def _eight_bit(image):
@@ -112,4 +117,7 @@ def find_rectification(image, board, square_mm, pixel_mm, margin_mm=0.0):
         raise CalibrationError(f"reprojection error {rms:.2f} px RMS (worst {worst:.2f} px) is beyond {MAX_RMS_PX:g} px: "
                                "the lens distorts or the board is not flat; a homography cannot rectify it")
     size = (math.ceil((board[0] * square_mm + 2 * margin_mm) / pixel_mm), math.ceil((board[1] * square_mm + 2 * margin_mm) / pixel_mm))
-    return Calibration(matrix, size, float(pixel_mm), raw, rms, worst)
+    start = math.ceil(margin_mm / pixel_mm - 1e-9)  # whole pixels inside the outline
+    region = (start, start, math.floor((margin_mm + board[0] * square_mm) / pixel_mm + 1e-9),
+              math.floor((margin_mm + board[1] * square_mm) / pixel_mm + 1e-9))
+    return Calibration(matrix, size, float(pixel_mm), raw, rms, worst, region)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import numpy as np
@@ -73,11 +74,13 @@ def run_calibrate(args):
         raise UsageError(f"calibrate: {args.image}: {exc}") from None
     comment = [f"{SIGNATURE}: {args.image.name}, a {args.board[0]}x{args.board[1]} board of {args.square_mm:g} mm squares",
                f"reprojection error {cal.rms_px:.3f} px RMS, worst {cal.worst_px:.3f} px (raw pixels; refused above {MAX_RMS_PX:g})",
-               "paste these tables into capture.toml: region, entry and width_px are then on this grid"]
+               "paste these tables into capture.toml (merging [medium] with yours): region, entry and width_px are then "
+               "on this grid; the region is the board's outline, the tank's walls"]
     write_file(args.out, toml_text(cal.table(), comment))
     write_png(figure, _preview(image, cal))
     print(f"found {len(cal.corners)} inner corners; reprojection error {cal.rms_px:.3f} px RMS, worst {cal.worst_px:.3f} px")
-    print(f"grid {cal.size[0]} x {cal.size[1]} px of {cal.pixel_mm:g} mm; wrote {args.out} and the preview {figure}")
+    print(f"grid {cal.size[0]} x {cal.size[1]} px of {cal.pixel_mm:g} mm, the board's outline (medium.region) {list(cal.region)}; "
+          f"wrote {args.out} and the preview {figure}")
 
 
 INIT_SIGNATURE = "scatterscope init"  # the first line of every capture.toml init writes: what --force may replace
@@ -102,15 +105,24 @@ def _add_init_parser(sub):
     i.add_argument("--force", action="store_true", help="replace a capture.toml that init wrote")
 
 
+def _calibrated(args):
+    """The ``[camera]`` table and the region (the board's outline; None without one) of ``--rectify``'s file."""
+    import tomllib
+
+    try:
+        table = tomllib.loads(args.rectify.read_text())
+        camera, region = table["camera"], table.get("medium", {}).get("region")
+        if region is not None and not (isinstance(region, list) and len(region) == 4 and all(isinstance(v, int) for v in region)):
+            raise ValueError(f"medium.region {region!r} is not four whole pixels")
+    except (OSError, ValueError, KeyError) as exc:
+        raise UsageError(f"init: {args.rectify}: --rectify: not a file scatterscope calibrate wrote ({exc})") from None
+    return camera, region
+
+
 def _camera_table(args):
     camera = {}
     if args.rectify is not None:
-        import tomllib
-
-        try:
-            camera = tomllib.loads(args.rectify.read_text())["camera"]
-        except (OSError, ValueError, KeyError) as exc:
-            raise UsageError(f"init: {args.rectify}: --rectify: not a file scatterscope calibrate wrote ({exc})") from None
+        camera = _calibrated(args)[0]
     elif args.pixel_size is not None:
         camera["pixel_size_mm"] = args.pixel_size
     response = args.response
@@ -144,10 +156,19 @@ def _names(args):
     return order, kind
 
 
+def _region(args, located, grid):
+    """The tank's interior on the ``(rows, cols)`` grid: calibrate's board outline, or the whole grid; widened to the
+    entry found where the light's rise lies outside it (the outline is a pixel or so off a wall)."""
+    region = (None if args.rectify is None else _calibrated(args)[1]) or [0, 0, grid[1], grid[0]]
+    xs, ys = [p[0] for p in located.entry], [p[1] for p in located.entry]
+    return [max(0, min(region[0], math.floor(min(xs)))), max(0, min(region[1], math.floor(min(ys)))),
+            min(grid[1], max(region[2], math.ceil(max(xs)))), min(grid[0], max(region[3], math.ceil(max(ys))))]
+
+
 def _description(args, names, camera, located, grid):
     """``capture.toml``'s tables from what ``locate`` found on the ``(rows, cols)`` grid."""
     return {"format": "scatterscope-capture/1", "camera": camera,
-            "medium": {"region": [0, 0, grid[1], grid[0]], "height_mm": args.height},
+            "medium": {"region": _region(args, located, grid), "height_mm": args.height},
             "light": {"entry": [list(p) for p in located.entry], "direction_deg": round(located.direction_deg, 4),
                       "black_level": args.projector_black, "sheet_mm": None if args.sheet is None else list(args.sheet)},
             "patterns": {"kind": located.kind, "width_px": round(located.width_px, 4),
@@ -208,5 +229,8 @@ def run_init(args):
     print(f"  light.entry [[{a[0]:.2f}, {a[1]:.2f}], [{b[0]:.2f}, {b[1]:.2f}]] px (+- {found.entry_sd:.2f} px)")
     print(f"  light.direction_deg {found.direction_deg:.2f} (+- {found.direction_sd:.2f} deg)")
     print(f"  patterns.width_px {found.width_px:.3f} (+- {found.width_sd:.3f} px), stripe contrast at the entry {found.contrast:.2f}")
-    print(f"  medium.region: the whole grid {description['medium']['region']} (the tank's outline is not looked for)")
+    region = description["medium"]["region"]
+    outline = None if args.rectify is None else _calibrated(args)[1]
+    print(f"  medium.region {region}: " + ("the whole grid (no board outline given)" if outline is None else
+          "the board's outline, the tank's walls" + ("" if region == outline else f" {outline}, widened to the entry")))
     print(f"wrote {out} and {args.folder / 'init_preview.png'}")
