@@ -82,12 +82,18 @@ def probe(path, key):
     return shape, dtype
 
 
-def _openexr(path, key):
+def _extra(module, what, extra, path, key):
+    """The optional ``module`` that reads ``what``, or a ``CaptureError`` naming the file and the extra to install."""
+    import importlib
+
     try:
-        import OpenEXR
+        return importlib.import_module(module)
     except ImportError:
-        raise CaptureError(f"{path}: {key}: reading OpenEXR needs the OpenEXR package: pip install 'scatterscope[exr]'") from None
-    return OpenEXR
+        raise CaptureError(f"{path}: {key}: reading {what} needs the {module} package: pip install 'scatterscope[{extra}]'") from None
+
+
+def _openexr(path, key):
+    return _extra("OpenEXR", "OpenEXR", "exr", path, key)
 
 
 def _exr_header(path, key):
@@ -113,11 +119,7 @@ def _read_exr(path):
 
 
 def _rawpy(path, key):
-    try:
-        import rawpy
-    except ImportError:
-        raise CaptureError(f"{path}: {key}: reading camera raw needs the rawpy package: pip install 'scatterscope[raw]'") from None
-    return rawpy
+    return _extra("rawpy", "camera raw", "raw", path, key)
 
 
 def _raw_header(path, key):
