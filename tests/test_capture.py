@@ -144,6 +144,7 @@ def test_info_prints_a_summary_and_exits_0(tmp_path, capsys):
     assert main(["info", str(folder)]) == 0
     out = capsys.readouterr().out
     assert "2 stripes images" in out and "44 x 32 px" in out and "16-bit" in out and "stripe contrast" in out
+    assert "analyze fits every pixel of the region" in out  # 1408 px: no binning
 
 
 # --- every refusal of capture-format.md ------------------------------------------------

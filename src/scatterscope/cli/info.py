@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ..analysis import analysis_binning
 from ..capture import read_capture, survey
 
 
@@ -35,6 +36,11 @@ def _survey_text(cap, surveys):
         lines.append(f"  medium height {cap.height_mm:g} mm" + (f", light sheet {list(cap.sheet_mm)} mm" if cap.sheet_mm else ""))
     if cap.sweep is not None:
         lines.append(f"  swept: {len(cap.sweep)} cross-sections at {[pos for pos, _, _ in cap.sweep]} mm")
+    else:
+        factor = analysis_binning(cap)
+        lines.append("  analyze fits every pixel of the region" if factor == 1 else
+                     f"  analyze bins {factor} x {factor}: {geo.nx // factor} x {geo.ny // factor} px, stripes "
+                     f"{cap.width_px / factor:.3g} px wide (--binning N to choose)")
     warn = []
     for pos, sv in surveys:
         where = "" if pos is None else f"at {pos:g} mm, "
