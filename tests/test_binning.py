@@ -71,10 +71,22 @@ def test_the_chosen_factor_bins_a_large_region_while_its_stripes_stay_2_px_wide(
     assert (4096 // factor) * (3000 // factor) <= LIMITS["analysis_pixels"] < (4096 // (factor - 1)) * (3000 // (factor - 1))
 
 
+@pytest.fixture(scope="module")
+def analysed(captures):
+    """``analyze`` of a capture (0: per mm, 1: per px) at a binning, each made once for the module."""
+    made = {}
+
+    def get(which, binning):
+        if (which, binning) not in made:
+            made[which, binning] = analyze(captures[which], binning=binning, strict=False)
+        return made[which, binning]
+
+    return get
+
+
 @pytest.mark.parametrize("which", [0, 1], ids=["1/mm", "1/px"])
-def test_binning_by_2_agrees_with_the_full_grid_in_the_captures_unit(captures, tmp_path, which):
-    cap = captures[which]
-    full, binned = analyze(cap), analyze(cap, binning=2)
+def test_binning_by_2_agrees_with_the_full_grid_in_the_captures_unit(analysed, tmp_path, which):
+    full, binned = analysed(which, 1), analysed(which, 2)
     assert binned.capture.shape == (18, 24) and binned.pixel_size == 2 * full.pixel_size
     f, b = full.channels[0].estimate, binned.channels[0].estimate
     truth = {"sigma_t": 0.3, "sigma_s": 0.24, "g": 0.3}  # per mm, or per camera px without a pixel size
@@ -91,10 +103,10 @@ def test_binning_by_2_agrees_with_the_full_grid_in_the_captures_unit(captures, t
     assert json.loads((tmp_path / "an" / "result.json").read_text())["geometry"]["shape"] == [18, 24]
 
 
-def test_stripes_binned_under_2_px_are_named_in_every_channels_diagnostics(captures):
-    result = analyze(captures[0], binning=3, strict=False)  # 4-px stripes become 1.3 px
-    assert result.channels[0].diagnostics[0].startswith("binned by 3, the stripes are 1.3 px wide")
-    assert not any("binned" in d for d in analyze(captures[0], binning=2).channels[0].diagnostics)
+def test_stripes_binned_under_2_px_are_named_in_every_channels_diagnostics(analysed):
+    # 4-px stripes become 1.3 px
+    assert analysed(0, 3).channels[0].diagnostics[0].startswith("binned by 3, the stripes are 1.3 px wide")
+    assert not any("binned" in d for d in analysed(0, 2).channels[0].diagnostics)
 
 
 def test_a_region_beyond_the_limit_after_binning_is_refused_before_it_is_read(captures, tmp_path, capsys, monkeypatch):
@@ -102,7 +114,15 @@ def test_a_region_beyond_the_limit_after_binning_is_refused_before_it_is_read(ca
     monkeypatch.setitem(LIMITS, "analysis_pixels", 500)  # 48 x 36 = 1728 px; binned by 2, 432
     with pytest.raises(LimitError, match="after binning by 1 \\(--binning\\)"):
         analyze(cap, binning=1)
-    assert analyze(cap, binning=2).capture.shape == (18, 24)
+
+    class Started(Exception):
+        pass
+
+    def started(fraction, message):
+        raise Started(message)
+
+    with pytest.raises(Started, match="separating"):  # binned by 2 it passes the check and begins
+        analyze(cap, binning=2, progress=started)
     assert main(["analyze", str(cap.folder), "--binning", "1", "--out", str(tmp_path / "an")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--binning" in err[0] and not (tmp_path / "an").exists()

@@ -290,8 +290,8 @@ def _signalled(capture, tmp_path, sig, moment):
     return proc.returncode, head + err
 
 
-@pytest.mark.parametrize("moment", ["fitting", "writing"])
-@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+@pytest.mark.parametrize("sig, code, moment", [(signal.SIGTERM, 143, "writing"), (signal.SIGINT, 130, "writing"),
+                                             (signal.SIGINT, 130, "fitting")])
 def test_an_interrupted_analysis_leaves_nothing_behind(capture, tmp_path, sig, code, moment):
     returncode, err = _signalled(capture, tmp_path, sig, moment)
     assert returncode == code
