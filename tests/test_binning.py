@@ -35,6 +35,8 @@ def test_a_binned_capture_reads_the_mean_of_each_block_from_the_entrys_wall(capt
     binned = cap.binned(5)  # 48 x 36 -> 9 x 7 blocks; the entry is on the left wall, so columns 45-47 go
     assert binned.window == (0, 0, 45, 35) and binned.shape == (7, 9) and binned.geometry.region == (0, 0, 9, 7)
     assert binned.width_px == pytest.approx(0.8) and binned.pixel_size_mm == pytest.approx(2.5)
+    with pytest.raises(ValueError, match="binned from"):  # its geometry is not its images'
+        binned.description()
     (ax, ay), (bx, by) = cap.geometry.entry
     assert binned.geometry.entry == ((ax / 5, ay / 5), (bx / 5, by / 5))
     for path in (cap.images[0], cap.images[3]):

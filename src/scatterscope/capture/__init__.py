@@ -342,6 +342,8 @@ class Capture:
 
     def description(self):
         """The tables of ``capture.toml`` for this capture: ``write_capture`` writes, ``read_capture`` reads them."""
+        if self.binning is not None:
+            raise ValueError("a binned capture has no capture.toml of its own: describe the capture it was binned from")
         start, end = self.geometry.entry
         return {
             "camera": {"pixel_size_mm": self.pixel_size_mm, "black_level": None if self.dark else self.camera_black,
