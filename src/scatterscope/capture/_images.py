@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -122,16 +123,23 @@ def _rawpy(path, key):
     return _extra("rawpy", "camera raw", "raw", path, key)
 
 
-def _raw_header(path, key):
-    """Shape of a raw file's decoded image from its metadata (LibRaw opens it without unpacking the sensor data)."""
+@contextmanager
+def _raw_metadata(path, key):
+    """A raw file opened by LibRaw for its metadata, without unpacking the sensor data."""
     raw = _rawpy(path, key).RawPy()
     try:
         raw.open_file(str(path))
+        yield raw
+    finally:
+        raw.close()
+
+
+def _raw_header(path, key):
+    """Shape of a raw file's decoded image from its metadata."""
+    with _raw_metadata(path, key) as raw:
         sizes = raw.sizes
         rows, cols = (sizes.width, sizes.height) if sizes.flip in (5, 6) else (sizes.height, sizes.width)
         return (rows, cols, 1 if raw.num_colors == 1 else 3), np.dtype(np.uint16)
-    finally:
-        raw.close()
 
 
 def _read_raw(path, key):
@@ -147,12 +155,8 @@ def clip_level(path, key, dtype):
     """The value at which a sample of the image at ``path`` clips: a raw file's white level, an integer type's
     largest value; None for float samples."""
     if path.suffix.lower() in RAW_SUFFIXES:
-        raw = _rawpy(path, key).RawPy()
-        try:
-            raw.open_file(str(path))
+        with _raw_metadata(path, key) as raw:
             return float(raw.white_level)
-        finally:
-            raw.close()
     return None if dtype.kind == "f" else float(np.iinfo(dtype).max)
 
 

@@ -106,9 +106,12 @@ def _add_init_parser(sub):
 
 
 def _calibrated(args):
-    """The ``[camera]`` table and the region (the board's outline; None without one) of ``--rectify``'s file."""
+    """The ``[camera]`` table and the region (the board's outline; None without one) of ``--rectify``'s file, or
+    ``({}, None)`` without the option."""
     import tomllib
 
+    if args.rectify is None:
+        return {}, None
     try:
         table = tomllib.loads(args.rectify.read_text())
         camera, region = table["camera"], table.get("medium", {}).get("region")
@@ -119,11 +122,9 @@ def _calibrated(args):
     return camera, region
 
 
-def _camera_table(args):
-    camera = {}
-    if args.rectify is not None:
-        camera = _calibrated(args)[0]
-    elif args.pixel_size is not None:
+def _camera_table(args, calibrated):
+    camera = dict(calibrated)
+    if args.pixel_size is not None:
         camera["pixel_size_mm"] = args.pixel_size
     response = args.response
     if response is not None and response not in ("linear", "srgb"):
@@ -156,19 +157,19 @@ def _names(args):
     return order, kind
 
 
-def _region(args, located, grid):
-    """The tank's interior on the ``(rows, cols)`` grid: calibrate's board outline, or the whole grid; widened to the
-    entry found where the light's rise lies outside it (the outline is a pixel or so off a wall)."""
-    region = (None if args.rectify is None else _calibrated(args)[1]) or [0, 0, grid[1], grid[0]]
+def _region(outline, located, grid):
+    """The tank's interior on the ``(rows, cols)`` grid: calibrate's board ``outline``, or the whole grid; widened to
+    the entry found where the light's rise lies outside it (the outline is a pixel or so off a wall)."""
+    region = outline or [0, 0, grid[1], grid[0]]
     xs, ys = [p[0] for p in located.entry], [p[1] for p in located.entry]
     return [max(0, min(region[0], math.floor(min(xs)))), max(0, min(region[1], math.floor(min(ys)))),
             min(grid[1], max(region[2], math.ceil(max(xs)))), min(grid[0], max(region[3], math.ceil(max(ys))))]
 
 
-def _description(args, names, camera, located, grid):
+def _description(args, names, camera, outline, located, grid):
     """``capture.toml``'s tables from what ``locate`` found on the ``(rows, cols)`` grid."""
     return {"format": "scatterscope-capture/1", "camera": camera,
-            "medium": {"region": _region(args, located, grid), "height_mm": args.height},
+            "medium": {"region": _region(outline, located, grid), "height_mm": args.height},
             "light": {"entry": [list(p) for p in located.entry], "direction_deg": round(located.direction_deg, 4),
                       "black_level": args.projector_black, "sheet_mm": None if args.sheet is None else list(args.sheet)},
             "patterns": {"kind": located.kind, "width_px": round(located.width_px, 4),
@@ -203,7 +204,8 @@ def run_init(args):
     out = args.folder / "capture.toml"
     check_output_file(out, force=args.force, signature=INIT_SIGNATURE)
     names, kind = _names(args)
-    camera = _camera_table(args)
+    calibrated, outline = _calibrated(args)
+    camera = _camera_table(args, calibrated)
     # the images through the camera's corrections, the geometry a stand-in until it is found
     draft = _read_through(args.folder, {"format": "scatterscope-capture/1", "camera": camera,
                                         "medium": {"region": [0, 0, 1, 1]},
@@ -215,7 +217,7 @@ def run_init(args):
         found = locate(stack, full, kind)
     except LocateError as exc:
         raise UsageError(f"init: {args.folder}: {exc}") from None
-    description = _description(args, names, camera, found, draft.shape)
+    description = _description(args, names, camera, outline, found, draft.shape)
     _read_through(args.folder, description)  # every check of the reader, before capture.toml is written
     comment = [f"{INIT_SIGNATURE}: the geometry found in {len(names)} {found.kind} images "
                f"(entry +- {found.entry_sd:.2f} px, direction +- {found.direction_sd:.2f} deg, width +- {found.width_sd:.3f} px)"]
@@ -230,7 +232,6 @@ def run_init(args):
     print(f"  light.direction_deg {found.direction_deg:.2f} (+- {found.direction_sd:.2f} deg)")
     print(f"  patterns.width_px {found.width_px:.3f} (+- {found.width_sd:.3f} px), stripe contrast at the entry {found.contrast:.2f}")
     region = description["medium"]["region"]
-    outline = None if args.rectify is None else _calibrated(args)[1]
     print(f"  medium.region {region}: " + ("the whole grid (no board outline given)" if outline is None else
           "the board's outline, the tank's walls" + ("" if region == outline else f" {outline}, widened to the entry")))
     print(f"wrote {out} and {args.folder / 'init_preview.png'}")
