@@ -24,7 +24,7 @@ def images_only(cap, to):
     return to
 
 
-@pytest.mark.parametrize("direction, extra", [(0, []), (20, []), (-15, ["--width", "3", "--shifts", "4"]),
+@pytest.mark.parametrize("direction, extra", [(0, []), (20, []), (30, []), (-15, ["--width", "3", "--shifts", "4"]),
                                               (100, ["--kind", "sine", "--shifts", "4"])])
 def test_init_finds_the_entry_direction_and_stripes_of_a_simulated_capture(tmp_path, capsys, direction, extra):
     cap = tmp_path / "cap"
@@ -34,10 +34,11 @@ def test_init_finds_the_entry_direction_and_stripes_of_a_simulated_capture(tmp_p
     stem = "sine" if "sine" in extra else "stripe"
     assert main(["init", str(folder), "--images", f"{stem}_*.tiff", "--full", "full.tiff", "--pixel-size", "0.5"]) == 0
     found = tomllib.loads((folder / "capture.toml").read_text())
-    # the targets: entry within 0.3 px, width within 2 %; direction within 0.3 deg is met at 0, -15 and 100
-    # degrees (0.06, 0.21, 0.19) and missed at 20 (0.41, twice its stated 0.19): held here to 0.5
+    # the targets: entry within 0.3 px, direction within 0.3 deg (found 0.00, 0.11, 0.08, 0.16, 0.13 at 0, 20,
+    # 30, -15, 100; the fundamental's slope, pulled by multiple scattering's lagging stripes, gave 0.41 at 20 and 0.34
+    # at 30), width within 2 %
     np.testing.assert_allclose(found["light"]["entry"], truth["light"]["entry"], atol=0.3)
-    assert found["light"]["direction_deg"] == pytest.approx(direction, abs=0.5)
+    assert found["light"]["direction_deg"] == pytest.approx(direction, abs=0.3)
     assert found["patterns"]["width_px"] == pytest.approx(truth["patterns"]["width_px"], rel=0.02)
     assert found["patterns"]["kind"] == truth["patterns"]["kind"] and found["patterns"]["images"] == truth["patterns"]["images"]
     assert "+-" in capsys.readouterr().out and (folder / "init_preview.png").is_file()

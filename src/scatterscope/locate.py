@@ -7,7 +7,10 @@ sum):
 - **direction**: the stripes of each ray run along the beam, so the
   dominant orientation of the pattern images' deviations from their mean
   (the structure tensor, summed over the lit pixels) is across the beam; of
-  the two senses along it, the one in which the full image decays;
+  the two senses along it, the one in which the full image decays; then
+  refined to the slope along which the beam's pixels, traced back to the
+  wall, agree best with one sinusoid per image (sharp stripes by their
+  third harmonic, which multiple scattering's lagging stripes hardly have);
 - **entry**: the wall the light comes through is the grid's side facing
   against the direction (as ``simulate`` lays it out); along each row of
   pixels across the beam the light starts where the full image rises from
@@ -33,6 +36,8 @@ __all__ = ["Located", "LocateError", "locate", "MIN_CONTRAST"]
 
 MIN_CONTRAST = 0.1  # stripes with less contrast at the entry are not resolved
 LENGTH = 30  # px of the beam from the wall over which the rays' slope is fitted
+REACH = 0.05  # the rays' slope is fitted where the images' swing is above this fraction of its top
+SHARPEST = 2.5  # px: the shortest third harmonic's period the slope is aligned by (2 px is the pixels' Nyquist limit)
 THIRD = 0.07  # third over first harmonic above which the patterns are stripes (0.15 for 4-px stripes blurred 0.5 px)
 
 
@@ -89,8 +94,10 @@ def _rise(profile, first):
     half = 0.5 * level
     before = profile[first - 1] if first >= 1 else 0.0  # beyond the frame is dark
     if profile[first] >= half:
-        return first - 0.5 + (half - before) / max(profile[first] - before, 1e-300)
-    return first + 0.5 + (half - profile[first]) / max(profile[first + 1] - profile[first], 1e-300)
+        edge = first - 0.5 + (half - before) / max(profile[first] - before, 1e-300)
+    else:
+        edge = first + 0.5 + (half - profile[first]) / max(profile[first + 1] - profile[first], 1e-300)
+    return min(max(edge, first - 1.5), first + 1.5)  # a row that hardly rises (noise at a dim beam's side) says no more
 
 
 def _wall(full, lit, slope):
@@ -120,52 +127,71 @@ def _wall(full, lit, slope):
 def _fit_period(u, values, longest):
     """One period and a phase per image fitted to ``values`` ``(N, n)`` against ``u``: (period, its sd, the phases,
     the median third harmonic over the first: about a third of it for stripes, none for sinusoids)."""
-    def solve(period):
-        basis = np.stack([np.cos(2 * np.pi * u / period), np.sin(2 * np.pi * u / period), np.ones_like(u)], axis=1)
-        coef = np.linalg.lstsq(basis, values.T, rcond=None)[0]
-        return float(np.sum((values.T - basis @ coef) ** 2)), coef
+    def cost(period):
+        return float(np.sum(_misfit(_basis(u, period), values) ** 2))
 
     coarse = np.linspace(2.0, max(longest, 2.5), 400)
-    best = coarse[int(np.argmin([solve(p)[0] for p in coarse]))]
+    best = coarse[int(np.argmin([cost(p) for p in coarse]))]
     fine = np.linspace(best * 0.97, best * 1.03, 301)
-    cost = np.array([solve(p)[0] for p in fine])
-    i = int(np.clip(np.argmin(cost), 1, len(fine) - 2))
-    curvature = (cost[i + 1] - 2 * cost[i] + cost[i - 1]) / (fine[1] - fine[0]) ** 2
-    variance = cost[i] / max(values.size - 3 * len(values) - 1, 1)
+    costs = np.array([cost(p) for p in fine])
+    i = int(np.clip(np.argmin(costs), 1, len(fine) - 2))
+    curvature = (costs[i + 1] - 2 * costs[i] + costs[i - 1]) / (fine[1] - fine[0]) ** 2
+    variance = costs[i] / max(values.size - 3 * len(values) - 1, 1)
     sd = math.sqrt(2 * variance / curvature) if curvature > 0 else float("inf")
     period = float(fine[i])
-    coef = solve(period)[1]
-    third = np.stack([np.cos(6 * np.pi * u / period), np.sin(6 * np.pi * u / period)], axis=1)
-    c3 = np.linalg.lstsq(third, (values.T - np.stack([np.cos(2 * np.pi * u / period), np.sin(2 * np.pi * u / period),
-                                                      np.ones_like(u)], axis=1) @ coef), rcond=None)[0]
-    harmonic = float(np.median(np.hypot(*c3) / np.maximum(np.hypot(coef[0], coef[1]), 1e-300)))
-    return period, sd, np.arctan2(coef[1], coef[0]), harmonic
-
-
-def _cost(u, values, period):
-    """Squared residual of the images' modulation against one sinusoid of ``u`` with ``period``."""
-    basis = np.stack([np.cos(2 * np.pi * u / period), np.sin(2 * np.pi * u / period), np.ones_like(u)], axis=1)
+    basis = _basis(u, period)
     coef = np.linalg.lstsq(basis, values.T, rcond=None)[0]
-    return float(np.sum((values.T - basis @ coef) ** 2))
+    third = np.linalg.lstsq(_basis(u, period, (3,))[:, 1:], values.T - basis @ coef, rcond=None)[0]
+    harmonic = float(np.median(np.hypot(*third) / np.maximum(np.hypot(coef[1], coef[2]), 1e-300)))
+    return period, sd, np.arctan2(coef[2], coef[1]), harmonic
 
 
-def _slope(images, lit, x0, slope, period):
-    """The rays' slope that makes every pixel of the beam's first ``LENGTH`` px, traced back along it, agree with one
-    sinusoid per image (a wrong slope smears the stripes with the distance), and its sd (deg)."""
-    yy, xx = np.mgrid[0:lit.shape[0], 0:lit.shape[1]] + 0.5
-    band = lit & (xx > x0) & (xx < x0 + LENGTH)
+def _basis(u, period, harmonics=(1,)):
+    """A constant and the cosine and sine of each harmonic of ``period`` at ``u``, ``(len(u), 1 + 2 len(harmonics))``."""
+    waves = [f(2 * np.pi * n * u / period) for n in harmonics for f in (np.cos, np.sin)]
+    return np.stack([np.ones_like(u), *waves], axis=1)
+
+
+def _misfit(basis, values):
+    """The images' ``values`` ``(N, n)`` less their least-squares fit by ``basis`` (one set of coefficients each)."""
+    return values.T - basis @ np.linalg.lstsq(basis, values.T, rcond=None)[0]
+
+
+def _alignment(u, values, period, harmonic):
+    """How badly the images' modulation lines up against ``u``: the residual of one sinusoid of ``period``, or, with
+    ``harmonic`` 3, minus the third harmonic's share of what the first leaves."""
+    left = _misfit(_basis(u, period), values)
+    if harmonic == 1:
+        return float(np.sum(left ** 2))
+    return float(np.sum(_misfit(_basis(u, period, (3,))[:, 1:], left.T) ** 2) - np.sum(left ** 2))
+
+
+def _slope(images, reach, x0, slope, period, harmonic):
+    """The rays' slope that makes every pixel of the beam's first ``LENGTH`` px (of ``reach``), traced back along it,
+    agree with one sinusoid per image (a wrong slope smears the stripes with the distance), and its sd (deg).
+
+    Multiple scattering's stripes lag behind the rays' by a phase that grows away from the wall (their light comes
+    from upstream, where the beam is brighter), which tilts the fundamental's best slope toward the wall's normal
+    by 1-2 % of the slope. Sharp stripes (``harmonic`` 3) are aligned by their third harmonic instead, which the
+    blur of multiple scattering leaves to single scattering.
+    """
+    yy, xx = np.mgrid[0:reach.shape[0], 0:reach.shape[1]] + 0.5
+    band = reach & (xx > x0) & (xx < x0 + LENGTH)
     mean = images[:, band].mean(axis=0)
     values = images[:, band] / np.maximum(mean, 1e-12 * mean.max()) - 1.0  # the modulation, which hardly decays
     y, x = yy[band], xx[band] - x0
-    centre = math.degrees(math.atan(slope))
-    angles = centre + np.linspace(-5.0, 5.0, 201)
-    cost = np.array([_cost(y - math.tan(math.radians(a)) * x, values, period) for a in angles])
-    i = int(np.clip(np.argmin(cost), 1, len(angles) - 2))
-    fine = angles[i] + np.linspace(-0.1, 0.1, 41)
-    cost = np.array([_cost(y - math.tan(math.radians(a)) * x, values, period) for a in fine])
-    j = int(np.clip(np.argmin(cost), 1, len(fine) - 2))
+
+    def search(angles):
+        cost = np.array([_alignment(y - math.tan(math.radians(a)) * x, values, period, harmonic) for a in angles])
+        return int(np.clip(np.argmin(cost), 1, len(angles) - 2)), cost
+
+    angles = math.degrees(math.atan(slope)) + np.linspace(-5.0, 5.0, 201)
+    fine = angles[search(angles)[0]] + np.linspace(-0.1, 0.1, 41)
+    j, cost = search(fine)
     curvature = (cost[j + 1] - 2 * cost[j] + cost[j - 1]) / (fine[1] - fine[0]) ** 2
-    variance = cost[j] / max(values.size - 3 * len(values) - 1, 1)
+    harmonics = (1,) if harmonic == 1 else (1, 3)
+    u = y - math.tan(math.radians(fine[j])) * x
+    variance = np.sum(_misfit(_basis(u, period, harmonics), values) ** 2) / max(values.size - (1 + 2 * len(harmonics)) * len(values), 1)
     return math.tan(math.radians(fine[j])), (math.sqrt(2 * variance / curvature) if curvature > 0 else float("inf"))
 
 
@@ -228,9 +254,11 @@ def locate(stack, full=None, kind=None):
     slope = math.tan(math.radians(rough - 90.0 * k))  # px the rays move down per px along x
     x0 = _wall(full_k, lit_k, slope)[0]
     ys, xs = np.nonzero(lit_k)
-    period = _fit_period(ys + 0.5 - slope * (xs + 0.5 - x0), images[:, lit_k] / np.maximum(images[:, lit_k].mean(axis=0), 1e-300) - 1.0,
-                         max(float(np.ptp(ys)) / 2, 2.5))[0]
-    slope, direction_sd = _slope(images, lit_k, x0, slope, period)
+    period, _, _, third = _fit_period(ys + 0.5 - slope * (xs + 0.5 - x0),
+                                      images[:, lit_k] / np.maximum(images[:, lit_k].mean(axis=0), 1e-300) - 1.0,
+                                      max(float(np.ptp(ys)) / 2, 2.5))
+    harmonic = 3 if kind != "sine" and third > THIRD and period / 3 >= SHARPEST else 1
+    slope, direction_sd = _slope(images, np.rot90(swing > REACH * top, k), x0, slope, period, harmonic)
     direction = (90.0 * k + math.degrees(math.atan(slope)) + 180.0) % 360.0 - 180.0
     x0, entry_sd, y_lo, y_hi = _wall(full_k, lit_k, slope)
     width, width_sd, order, ends, kind, contrast = _stripes(images, lit_k, x0, slope, (y_lo, y_hi), kind)
