@@ -200,17 +200,37 @@ def test_compiled_resampling_matches_scipy_and_the_table_the_formula():
 
     rng = np.random.default_rng(4)
     image = rng.uniform(0.0, 1000.0, (37, 53, 2)).astype(np.float32)
-    saturated = rng.random(image.shape) < 0.02
+    image[rng.random(image.shape) < 0.02] = np.nan  # saturated
     a = np.radians(7.0)
-    matrix = np.array([[np.cos(a), -np.sin(a), 4.0], [np.sin(a), np.cos(a), -3.0], [2e-3, -1e-3, 1.0]])
-    rect = Rectify(tuple(map(tuple, matrix)), (60, 40))
-    out, clipped = rect.resample(image, saturated)
-    want, want_clipped = rect.resample_reference(image, saturated)
-    assert np.isnan(want).any() and want_clipped.any()  # the grid leaves the frame, and meets saturated pixels
-    np.testing.assert_array_equal(np.isnan(out), np.isnan(want))
-    np.testing.assert_allclose(out[~np.isnan(out)], want[~np.isnan(want)], rtol=1e-6, atol=1e-4)
-    np.testing.assert_array_equal(clipped, want_clipped)
+    for matrix in (np.array([[np.cos(a), -np.sin(a), 4.0], [np.sin(a), np.cos(a), -3.0], [2e-3, -1e-3, 1.0]]),
+                   np.array([[1.0, 0.0, -2.0], [0.0, 1.0, 3.0], [0.0, 0.0, 1.0]])):  # a shift by whole pixels: weights 0
+        rect = Rectify(tuple(map(tuple, matrix)), (60, 40))
+        out, clipped = rect.resample(image)
+        want, want_clipped = rect.resample_reference(image)
+        assert np.isnan(want).any() and want_clipped.any() and not want_clipped.all()  # leaves the frame, meets NaN
+        np.testing.assert_array_equal(np.isnan(out), np.isnan(want))
+        np.testing.assert_allclose(out[~np.isnan(out)], want[~np.isnan(want)], rtol=1e-6, atol=1e-4)
+        np.testing.assert_array_equal(clipped, want_clipped)
     for dtype, response in ((np.uint8, "srgb"), (np.uint16, 2.2), (np.uint16, "srgb")):
         values = np.arange(np.iinfo(dtype).max + 1).astype(dtype)
         full = float(np.iinfo(dtype).max)
         np.testing.assert_array_equal(linearise(values, response, full), _formula(values, response, full))
+
+
+@pytest.mark.parametrize("dtype, response", [(np.uint8, "srgb"), (np.uint16, 2.2), (np.uint16, "linear"), (np.float32, "linear")])
+def test_the_compiled_correction_is_numpys_step_by_step(dtype, response):
+    """``correct`` (one compiled pass for integer images) gives ``correct_reference``'s numbers bit for bit: the table,
+    a dark frame or one black value, a flat or none, saturated values NaN."""
+    from scatterscope.capture._corrections import correct, correct_reference
+
+    rng = np.random.default_rng(5)
+    full = 1.0 if dtype == np.float32 else float(np.iinfo(dtype).max)
+    raw = (rng.uniform(0, full, (29, 31, 3))).astype(dtype)
+    frame = rng.uniform(0.0, 0.02, raw.shape).astype(np.float32) * (1.0 if response != "linear" else full)
+    flat = rng.uniform(0.7, 1.3, raw.shape).astype(np.float32)
+    for black, divide, saturation in ((frame, flat, 0.95 * full), (np.float32(0.01 * full), None, None)):
+        got, got_saturated = correct(raw, response, full, black, divide, saturation)
+        want, want_saturated = correct_reference(raw, response, full, black, divide, saturation)
+        np.testing.assert_array_equal(got, want)  # NaN where saturated, in both
+        np.testing.assert_array_equal(got_saturated, want_saturated)
+        assert got_saturated.any() == (saturation is not None) and np.isnan(got).any() == (saturation is not None)

@@ -19,7 +19,7 @@ from ..geometry import Geometry
 from ..patterns import Pattern
 from ..store import write_toml
 from ._base import CaptureError, describe
-from ._corrections import Rectify, linearise
+from ._corrections import Rectify, correct, linearise
 from ._images import clip_level, decode, image_format, probe
 from ._toml import FORMAT, read_description
 
@@ -247,17 +247,13 @@ class Capture:
         saturated : ndarray of bool
         """
         raw = self._decoded(path, self._key(path))
-        saturated = raw >= self.saturation if self.saturation is not None else np.zeros(raw.shape, bool)
-        image = linearise(raw, self.response, self._full_scale)
-        image -= self._black
-        if self.flat is not None:
-            image /= self._flat
+        image, saturated = correct(raw, self.response, self._full_scale, self._black,
+                                   None if self.flat is None else self._flat, self.saturation)
         if self.rectify is not None:
-            image, saturated = self.rectify.resample(image, saturated)
-        if self.binning is not None:
+            image, saturated = self.rectify.resample(image)
+        if self.binning is not None:  # a block with a saturated pixel is NaN, and saturated
             image, saturated = self._blocks(image), self._blocks(saturated).any(axis=(1, 3))
             image = image.mean(axis=(1, 3), dtype=np.float64).astype(np.float32)
-        image[saturated] = np.nan
         return image, saturated
 
     def _blocks(self, image):

@@ -4,12 +4,13 @@ Order: decode, linearise (``camera.response``), subtract the dark frames'
 mean (or ``camera.black_level``), divide by the flat, then resample by
 ``camera.rectify``. Saturation is judged on the decoded values first.
 
-Integer images are linearised through a table of every value (the same
-numbers as the formula, at a gather's cost), and the rectification's
-bilinear resampling runs in one compiled pass (``_bilinear``) over each
-grid pixel's raw neighbours and weights, found once per capture;
-``Rectify.resample_reference`` (SciPy's ``map_coordinates``) is the
-reference it is tested against.
+Integer images go through one compiled pass (``correct``): each value
+linearised through a table of every value (the same numbers as the
+formula, at a gather's cost), its black subtracted and its flat divided;
+``correct_reference`` is the same in NumPy. The rectification's bilinear
+resampling is another (``Rectify.resample``), each grid pixel's raw point
+found from the homography as it goes; ``Rectify.resample_reference``
+(SciPy's ``map_coordinates``) is the reference it is tested against.
 """
 
 from __future__ import annotations
@@ -38,6 +39,50 @@ def linearise(raw, response, full_scale):
 def _table(response, dtype, full_scale):
     """``linearise`` of every value of an unsigned integer type, float32."""
     return _formula(np.arange(np.iinfo(np.dtype(dtype)).max + 1), response, full_scale)
+
+
+def correct(raw, response, full_scale, black, flat, saturation):
+    """Light from decoded ``raw`` ``(rows, cols, channels)``: ``linearise``d, less ``black``, over ``flat`` (``None``:
+    none); ``black`` and ``flat`` a frame's shape or ``(1, 1, channels)``. Returns the light, float32, NaN where
+    ``raw`` reaches ``saturation`` (``None``: nowhere), and that mask."""
+    if raw.dtype.kind != "u" or (response == "linear" and flat is None and np.ndim(black) < 3):
+        return correct_reference(raw, response, full_scale, black, flat, saturation)  # NumPy's cast beats a gather
+    table = (np.arange(np.iinfo(raw.dtype).max + 1, dtype=np.float32) if response == "linear"
+             else _table(response, raw.dtype.str, float(full_scale)))
+    channels = raw.shape[2]
+    black = np.ascontiguousarray(np.broadcast_to(black, (1, 1, channels)) if np.ndim(black) < 3 else black, np.float32)
+    flat = np.ones((1, 1, channels), np.float32) if flat is None else np.ascontiguousarray(flat, np.float32)
+    out, saturated = np.empty(raw.shape, np.float32), np.empty(raw.shape, bool)
+    _correct(raw, table, black, flat, np.inf if saturation is None else float(saturation), out, saturated)
+    return out, saturated
+
+
+def correct_reference(raw, response, full_scale, black, flat, saturation):
+    """``correct`` in NumPy, one step after another."""
+    saturated = raw >= saturation if saturation is not None else np.zeros(raw.shape, bool)
+    image = linearise(raw, response, full_scale)
+    image -= np.asarray(black, np.float32)
+    if flat is not None:
+        image /= flat
+    image[saturated] = np.nan
+    return image, saturated
+
+
+@njit(parallel=True, cache=True)
+def _correct(raw, table, black, flat, saturation, out, saturated):
+    """``correct``'s pass; ``black`` and ``flat`` frames, or one value per channel (first axis 1)."""
+    rows, cols, channels = raw.shape
+    whole_black, whole_flat = black.shape[0] > 1, flat.shape[0] > 1
+    for i in prange(rows):
+        for j in range(cols):
+            for c in range(channels):
+                v = raw[i, j, c]
+                saturated[i, j, c] = v >= saturation
+                if v >= saturation:
+                    out[i, j, c] = np.nan
+                    continue
+                dark = black[i, j, c] if whole_black else black[0, 0, c]
+                out[i, j, c] = (table[v] - dark) / (flat[i, j, c] if whole_flat else flat[0, 0, c])
 
 
 def _formula(raw, response, full_scale):
@@ -69,42 +114,22 @@ class Rectify:
         corners = np.array([[0, 0, 1], [w, 0, 1], [0, h, 1], [w, h, 1]], float)
         return corners @ inverse[2]
 
-    def _points(self, first=0, last=None):
-        """Raw array coordinates (row, column) sampled by the centres of grid rows ``first:last``, float64
-        ``(2, rows, cols)``."""
+    def _points(self):
+        """Raw array coordinates (row, column) sampled by the grid's pixel centres, float64 ``(2, rows, cols)``."""
         inverse = np.linalg.inv(np.array(self.matrix, float))
-        rows, cols = self.shape
-        y, x = np.mgrid[first:rows if last is None else min(last, rows), 0:cols] + 0.5
+        y, x = np.mgrid[0:self.shape[0], 0:self.shape[1]] + 0.5
         raw = np.tensordot(inverse, np.stack([x, y, np.ones_like(x)]), axes=1)
         return np.stack([raw[1] / raw[2] - 0.5, raw[0] / raw[2] - 0.5])
 
-    @lru_cache(maxsize=1)  # noqa: B019 (frozen and hashable; one capture's rectification is read image after image)
-    def _neighbours(self, raw_shape, chunk=256):
-        """Per grid pixel: the raw pixel above and left of the point it samples (row -1 outside the frame), int16
-        where the raw frame allows, and the point's offsets from it, float32; made ``chunk`` grid rows at a time (no
-        frame-sized float64)."""
-        rows, cols = self.shape
-        index = np.int16 if max(raw_shape) <= np.iinfo(np.int16).max else np.int32
-        r0, c0 = np.empty((rows, cols), index), np.empty((rows, cols), index)
-        dy, dx = np.empty((rows, cols), np.float32), np.empty((rows, cols), np.float32)
-        for start in range(0, rows, chunk):
-            r, c = self._points(start, start + chunk)
-            inside = (r >= 0) & (r <= raw_shape[0] - 1) & (c >= 0) & (c <= raw_shape[1] - 1)
-            fr, fc = np.floor(r), np.floor(c)
-            part = slice(start, start + len(r))
-            r0[part], c0[part] = np.where(inside, fr, -1), np.where(inside, fc, 0)
-            dy[part], dx[part] = r - fr, c - fc
-        return r0, c0, dy, dx
-
-    def resample(self, image, saturated):
-        """``image`` (rows, cols, channels) on the grid, bilinear; NaN outside the raw frame, saturated where any
-        raw pixel it draws on saturated."""
+    def resample(self, image):
+        """``image`` (rows, cols, channels, NaN where saturated) on the grid, bilinear; NaN outside the raw frame and
+        where it draws on a NaN raw pixel, and a mask of the latter."""
         out = np.empty(self.shape + image.shape[2:], np.float32)
         clipped = np.empty(out.shape, bool)
-        _bilinear(np.ascontiguousarray(image, np.float32), saturated, *self._neighbours(image.shape[:2]), out, clipped)
+        _bilinear(np.ascontiguousarray(image, np.float32), np.linalg.inv(np.array(self.matrix, float)), out, clipped)
         return out, clipped
 
-    def resample_reference(self, image, saturated):
+    def resample_reference(self, image):
         """``resample`` by SciPy's ``map_coordinates`` (order 1, constant NaN outside)."""
         from scipy.ndimage import map_coordinates
 
@@ -112,30 +137,44 @@ class Rectify:
         out = np.empty(self.shape + image.shape[2:], np.float32)
         clipped = np.empty(out.shape, bool)
         for c in range(image.shape[2]):
-            out[..., c] = map_coordinates(image[..., c], points, order=1, mode="constant", cval=np.nan)
-            clipped[..., c] = map_coordinates(saturated[..., c].astype(np.float32), points, order=1, mode="constant") > 0
+            out[..., c] = map_coordinates(np.nan_to_num(image[..., c]), points, order=1, mode="constant", cval=np.nan)
+            clipped[..., c] = map_coordinates(np.isnan(image[..., c]).astype(np.float32), points, order=1, mode="constant") > 0
+        out[clipped] = np.nan
         return out, clipped
 
 
 @njit(parallel=True, cache=True)
-def _bilinear(image, saturated, r0, c0, dy, dx, out, clipped):
-    """``Rectify.resample``'s pass: each grid pixel from its four raw neighbours (``Rectify._neighbours``)."""
+def _bilinear(image, inverse, out, clipped):
+    """``Rectify.resample``'s pass: each grid pixel's centre taken to the raw frame by ``inverse`` (the homography's
+    inverse), a row at a time (apart from the gathers, which it speeds by a fifth), and drawn from its raw neighbours
+    of non-zero weight (a NaN among them makes it NaN)."""
     rows, cols, channels = out.shape
     last_row, last_col = image.shape[0] - 1, image.shape[1] - 1
     for i in prange(rows):
+        y = i + 0.5
+        r, q = np.empty(cols), np.empty(cols)
         for j in range(cols):
-            a = r0[i, j]
-            if a < 0:
+            x = j + 0.5
+            w = inverse[2, 0] * x + inverse[2, 1] * y + inverse[2, 2]
+            r[j] = (inverse[1, 0] * x + inverse[1, 1] * y + inverse[1, 2]) / w - 0.5
+            q[j] = (inverse[0, 0] * x + inverse[0, 1] * y + inverse[0, 2]) / w - 0.5
+        for j in range(cols):
+            if not (0.0 <= r[j] <= last_row and 0.0 <= q[j] <= last_col):
                 for ch in range(channels):
                     out[i, j, ch] = math.nan
                     clipped[i, j, ch] = False
                 continue
-            b = c0[i, j]
+            a, b = int(r[j]), int(q[j])
+            wy, wx = np.float32(r[j] - a), np.float32(q[j] - b)
             a1, b1 = min(a + 1, last_row), min(b + 1, last_col)
-            wy, wx = dy[i, j], dx[i, j]
             for ch in range(channels):
-                top = image[a, b, ch] + wx * (image[a, b1, ch] - image[a, b, ch])
-                bottom = image[a1, b, ch] + wx * (image[a1, b1, ch] - image[a1, b, ch])
-                out[i, j, ch] = top + wy * (bottom - top)
-                clipped[i, j, ch] = (saturated[a, b, ch] or (wx > 0.0 and saturated[a, b1, ch])
-                                     or (wy > 0.0 and (saturated[a1, b, ch] or (wx > 0.0 and saturated[a1, b1, ch]))))
+                top = image[a, b, ch]
+                if wx > 0.0:
+                    top += wx * (image[a, b1, ch] - top)
+                if wy > 0.0:
+                    bottom = image[a1, b, ch]
+                    if wx > 0.0:
+                        bottom += wx * (image[a1, b1, ch] - bottom)
+                    top += wy * (bottom - top)
+                out[i, j, ch] = top
+                clipped[i, j, ch] = top != top

@@ -47,8 +47,7 @@ def _preview(image, cal):
     raw = np.repeat(preview(grey, min_side=1)[..., None], 3, axis=2)
     for x, y in cal.corners:
         raw[max(int(y) - 1, 0):int(y) + 2, max(int(x) - 1, 0):int(x) + 2] = (230, 60, 0)
-    grid, _ = Rectify(tuple(map(tuple, cal.matrix)), cal.size).resample(grey[..., None].astype(np.float32),
-                                                                        np.zeros(grey.shape + (1,), bool))
+    grid, _ = Rectify(tuple(map(tuple, cal.matrix)), cal.size).resample(grey[..., None].astype(np.float32))
     board = np.repeat(preview(grid[..., 0], min_side=1)[..., None], 3, axis=2)
     rows = max(raw.shape[0], board.shape[0])
     pad = [np.pad(a, ((0, rows - a.shape[0]), (0, 8), (0, 0))) for a in (raw, board)]
