@@ -6,8 +6,9 @@ it with ``volpath`` (``llvm_ad_mono``): a collimated light through a slit of
 black plates, an index-matched box, an orthographic camera; bounce ``k`` is
 ``render(max_depth=k+1) - render(max_depth=k)`` with one seed, as the
 captures' truth was made. Mitsuba is a benchmark dependency only:
-``pip install mitsuba`` and a libLLVM (Debian's ``libllvm15``; set
-``DRJIT_LIBLLVM_PATH`` if it is not found).
+``pip install mitsuba`` and a libLLVM (Debian's ``libllvm19`` for Mitsuba
+3.9, whose kernels LLVM 15 and 16 cannot compile; set ``DRJIT_LIBLLVM_PATH``
+if it is elsewhere).
 
 Noise: the relative L2 of each bounce image over the lit band (rows 10-49,
 columns 0-19), from two independent runs (Mitsuba) or the batches
@@ -35,6 +36,7 @@ import numpy as np
 from scatterscope import Geometry, Medium
 from scatterscope.transport.slab import Slab, render_slab
 
+LIBLLVM = "/usr/lib/x86_64-linux-gnu/libLLVM-19.so"
 BAND = (slice(10, 50), slice(0, 20))
 TARGET = 0.01
 GEO = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), 0.0)
@@ -42,12 +44,13 @@ SLAB = Slab(8.0, (3.0, 5.0))
 SIGMA_T, ALBEDO, G = 0.5, 0.8, 0.3  # 1/mm
 
 
-def _mitsuba():
-    os.environ.setdefault("DRJIT_LIBLLVM_PATH", "/usr/lib/x86_64-linux-gnu/libLLVM-15.so")
+def load_mitsuba(who="bench_mitsuba"):
+    """Mitsuba 3 in its ``llvm_ad_mono`` variant, or the script's exit saying what is missing."""
+    os.environ.setdefault("DRJIT_LIBLLVM_PATH", LIBLLVM)
     try:
         import mitsuba as mi
     except ImportError:
-        sys.exit("bench_mitsuba: Mitsuba is not installed (pip install mitsuba); nothing measured")
+        sys.exit(f"{who}: Mitsuba is not installed (pip install mitsuba); nothing measured")
     mi.set_variant("llvm_ad_mono")
     return mi
 
@@ -103,7 +106,7 @@ def main(argv=None):
     p.add_argument("--pilot-spp", type=int, default=1024)
     p.add_argument("--pilot-photons", type=int, default=1_000_000)
     args = p.parse_args(argv)
-    mi = _mitsuba()
+    mi = load_mitsuba()
 
     ours(20_000)  # compile
     runs = [ours(args.pilot_photons, seed=s) for s in range(args.repeats)]

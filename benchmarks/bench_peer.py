@@ -15,8 +15,7 @@ analyze CAPTURE`` in a process of its own, every output written. Both on
 this machine's CPU, one after the other.
 
 Mitsuba is a benchmark extra only (``pip install mitsuba``); its LLVM
-variants need a libLLVM of version 19 or so (Debian's ``libllvm19``;
-``DRJIT_LIBLLVM_PATH`` if it is not at the path below). Stripe captures
+variants need a recent libLLVM (``bench_mitsuba.py`` says which). Stripe captures
 lit along their region's left wall at 0 degrees (the Mitsuba captures'
 layout) only.
 
@@ -36,24 +35,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_mitsuba import load_mitsuba
 
 from scatterscope import read_capture
 
-LIBLLVM = "/usr/lib/x86_64-linux-gnu/libLLVM-19.so"
 DEFAULT = Path(__file__).resolve().parents[2] / "shared" / "data" / "mitsuba" / "milk-a"
 KEYS = {"sigma_t": "tank.interior_medium.sigma_t.value.value", "albedo": "tank.interior_medium.albedo.value.value",
         "g": "tank.interior_medium.phase_function.g"}
 BOUNDS = {"sigma_t": (1e-3, 10.0), "albedo": (0.0, 0.999), "g": (-0.95, 0.95)}
-
-
-def _mitsuba():
-    os.environ.setdefault("DRJIT_LIBLLVM_PATH", LIBLLVM)
-    try:
-        import mitsuba as mi
-    except ImportError:
-        sys.exit("bench_peer: Mitsuba is not installed (pip install mitsuba); nothing measured")
-    mi.set_variant("llvm_ad_mono")
-    return mi
 
 
 def lit_spans(pattern, length):
@@ -107,19 +96,21 @@ def within(values, truth):
 
 
 def time_to(history, truth):
-    """The time after which every value of ``history`` ``[(seconds, values), ...]`` is within, or ``None``."""
-    found = None
+    """The time after which every value of ``history`` ``[(seconds, values), ...]`` is within (``None``: the last is
+    not), and the time it first was (``None``: never)."""
+    stays = first = None
     for seconds, values in history:
         if not within(values, truth):
-            found = None
-        elif found is None:
-            found = seconds
-    return found
+            stays = None
+        elif stays is None:
+            stays = seconds
+            first = seconds if first is None else first
+    return stays, first
 
 
 def peer(cap, truth, steps, spp, shifts, start, lr):
     """Mitsuba's gradient descent: ``[(seconds, values)]`` after each step."""
-    mi = _mitsuba()
+    mi = load_mitsuba("bench_peer")
     import drjit as dr
 
     patterns = cap.patterns()
@@ -186,15 +177,17 @@ def main(argv=None):
     print(f"Mitsuba 3 prbvolpath, Adam from {start}, {args.steps} steps at {args.spp} spp on the full image and stripes {shifts}")
     history = peer(cap, truth, args.steps, args.spp, shifts, start, args.lr)
     seconds, values = ours(args.capture)
-    theirs = time_to(history, truth)
+    theirs, first = time_to(history, truth)
     print(f"\n{'method':32s} {'time to within':>15s} {'wall':>8s} {'sigma_t':>8s} {'albedo':>7s} {'g':>7s}")
     print(f"{'scatterscope analyze':32s} {(f'{seconds:.1f} s' if within(values, truth) else 'not within'):>15s} "
           f"{seconds:7.1f}s {values['sigma_t']:8.4f} {values['albedo']:7.4f} {values['g']:7.4f}")
     last = history[-1][1]
     print(f"{'Mitsuba 3 inverse rendering':32s} {(f'{theirs:.1f} s' if theirs is not None else 'not within'):>15s} "
           f"{history[-1][0]:7.1f}s {last['sigma_t']:8.4f} {last['albedo']:7.4f} {last['g']:7.4f}")
-    if theirs is not None and within(values, truth):
-        print(f"ratio (Mitsuba / scatterscope, time to within): {theirs / seconds:.1f}")
+    print(f"Mitsuba first within after {first:.1f} s" if first is not None else "Mitsuba never within")
+    if within(values, truth):
+        print(f"ratio (Mitsuba / scatterscope, time to within): {theirs / seconds:.1f}" if theirs is not None else
+              f"ratio: over {history[-1][0] / seconds:.1f} (Mitsuba not within at its last step)")
 
 
 if __name__ == "__main__":
