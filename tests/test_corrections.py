@@ -194,17 +194,21 @@ def test_openexr_images_read_as_the_float_tiffs_they_hold(tmp_path, clean, preci
 
 def test_compiled_resampling_matches_scipy_and_the_table_the_formula():
     """``Rectify.resample`` (one compiled pass) against ``resample_reference`` (SciPy's map_coordinates): a tilted,
-    rotated homography whose grid runs past the raw frame, two channels, saturated pixels; and the linearising
-    table of integer images against the formula on every value."""
+    rotated homography whose grid runs past the raw frame, a shift by whole pixels, a grid coarser than the raw
+    pixels (each grid pixel the mean of 3 x 3 points), two channels, saturated pixels; and the linearising table of
+    integer images against the formula on every value."""
     from scatterscope.capture._corrections import Rectify, _formula, linearise
 
     rng = np.random.default_rng(4)
     image = rng.uniform(0.0, 1000.0, (37, 53, 2)).astype(np.float32)
     image[rng.random(image.shape) < 0.02] = np.nan  # saturated
     a = np.radians(7.0)
-    for matrix in (np.array([[np.cos(a), -np.sin(a), 4.0], [np.sin(a), np.cos(a), -3.0], [2e-3, -1e-3, 1.0]]),
-                   np.array([[1.0, 0.0, -2.0], [0.0, 1.0, 3.0], [0.0, 0.0, 1.0]])):  # a shift by whole pixels: weights 0
-        rect = Rectify(tuple(map(tuple, matrix)), (60, 40))
+    for matrix, size, samples in (
+            (np.array([[np.cos(a), -np.sin(a), 4.0], [np.sin(a), np.cos(a), -3.0], [2e-3, -1e-3, 1.0]]), (60, 40), 1),
+            (np.array([[1.0, 0.0, -2.0], [0.0, 1.0, 3.0], [0.0, 0.0, 1.0]]), (60, 40), 1),  # whole pixels: weights 0
+            (np.array([[0.4, 0.1, 1.0], [-0.1, 0.4, 6.0], [1e-3, 0.0, 1.0]]), (24, 20), 3)):  # raw px finer: by area
+        rect = Rectify(tuple(map(tuple, matrix)), size)
+        assert rect.samples == samples
         out, clipped = rect.resample(image)
         want, want_clipped = rect.resample_reference(image)
         assert np.isnan(want).any() and want_clipped.any() and not want_clipped.all()  # leaves the frame, meets NaN

@@ -114,19 +114,40 @@ class Rectify:
         corners = np.array([[0, 0, 1], [w, 0, 1], [0, h, 1], [w, h, 1]], float)
         return corners @ inverse[2]
 
-    def _points(self):
-        """Raw array coordinates (row, column) sampled by the grid's pixel centres, float64 ``(2, rows, cols)``."""
+    @property
+    def samples(self):
+        """Points per side at which a grid pixel samples the raw image: about a raw pixel apart (the raw pixels along
+        the longest side of a grid pixel, from the inverse homography's derivative at the grid's corners and centre,
+        rounded; 1 where raw pixels are as large as the grid's or larger)."""
         inverse = np.linalg.inv(np.array(self.matrix, float))
-        y, x = np.mgrid[0:self.shape[0], 0:self.shape[1]] + 0.5
+        w, h = self.size
+        widest = 0.0
+        for x, y in ((0, 0), (w, 0), (0, h), (w, h), (w / 2, h / 2)):
+            p = inverse @ (x, y, 1.0)
+            jac = (inverse[:2, :2] * p[2] - np.outer(p[:2], inverse[2, :2])) / p[2] ** 2  # d(raw x, y) / d(grid x, y)
+            widest = max(widest, float(np.linalg.norm(jac, axis=0).max()))
+        return max(1, round(widest))
+
+    def _points(self):
+        """Raw array coordinates (row, column) of the ``samples`` x ``samples`` points of each grid pixel, float64
+        ``(2, rows, samples, cols, samples)``."""
+        inverse = np.linalg.inv(np.array(self.matrix, float))
+        n = self.samples
+        sub = (np.arange(n) + 0.5) / n
+        y = (np.arange(self.shape[0])[:, None] + sub)[:, :, None, None] + np.zeros((1, 1, self.shape[1], n))
+        x = (np.arange(self.shape[1])[:, None] + sub)[None, None] + np.zeros((self.shape[0], n, 1, 1))
         raw = np.tensordot(inverse, np.stack([x, y, np.ones_like(x)]), axes=1)
         return np.stack([raw[1] / raw[2] - 0.5, raw[0] / raw[2] - 0.5])
 
     def resample(self, image):
-        """``image`` (rows, cols, channels, NaN where saturated) on the grid, bilinear; NaN outside the raw frame and
-        where it draws on a NaN raw pixel, and a mask of the latter."""
+        """``image`` (rows, cols, channels, NaN where saturated) on the grid: each grid pixel the mean of the raw
+        image, bilinear, at its ``samples`` x ``samples`` points (its area, where raw pixels are finer than the grid's:
+        the models predict a grid pixel's mean, and a point sample of a finer image is sharper than that); NaN where a
+        point falls outside the raw frame and where one draws on a NaN raw pixel, and a mask of the latter."""
         out = np.empty(self.shape + image.shape[2:], np.float32)
         clipped = np.empty(out.shape, bool)
-        _bilinear(np.ascontiguousarray(image, np.float32), np.linalg.inv(np.array(self.matrix, float)), out, clipped)
+        _bilinear(np.ascontiguousarray(image, np.float32), np.linalg.inv(np.array(self.matrix, float)), self.samples,
+                  out, clipped)
         return out, clipped
 
     def resample_reference(self, image):
@@ -137,44 +158,54 @@ class Rectify:
         out = np.empty(self.shape + image.shape[2:], np.float32)
         clipped = np.empty(out.shape, bool)
         for c in range(image.shape[2]):
-            out[..., c] = map_coordinates(np.nan_to_num(image[..., c]), points, order=1, mode="constant", cval=np.nan)
-            clipped[..., c] = map_coordinates(np.isnan(image[..., c]).astype(np.float32), points, order=1, mode="constant") > 0
+            values = map_coordinates(np.nan_to_num(image[..., c]), points, order=1, mode="constant", cval=np.nan)
+            out[..., c] = values.mean(axis=(1, 3))
+            hit = map_coordinates(np.isnan(image[..., c]).astype(np.float32), points, order=1, mode="constant") > 0
+            clipped[..., c] = hit.any(axis=(1, 3)) & ~np.isnan(out[..., c])
         out[clipped] = np.nan
         return out, clipped
 
 
 @njit(parallel=True, cache=True)
-def _bilinear(image, inverse, out, clipped):
-    """``Rectify.resample``'s pass: each grid pixel's centre taken to the raw frame by ``inverse`` (the homography's
-    inverse), a row at a time (apart from the gathers, which it speeds by a fifth), and drawn from its raw neighbours
-    of non-zero weight (a NaN among them makes it NaN)."""
+def _bilinear(image, inverse, n, out, clipped):
+    """``Rectify.resample``'s pass: the ``n`` x ``n`` points of each grid pixel taken to the raw frame by ``inverse``
+    (the homography's inverse), a row of points at a time (apart from the gathers, which it speeds by a fifth), each
+    drawn from its raw neighbours of non-zero weight (a NaN among them makes the pixel NaN), and averaged."""
     rows, cols, channels = out.shape
     last_row, last_col = image.shape[0] - 1, image.shape[1] - 1
     for i in prange(rows):
-        y = i + 0.5
-        r, q = np.empty(cols), np.empty(cols)
+        r, q = np.empty((n, cols * n)), np.empty((n, cols * n))
+        for a in range(n):
+            y = i + (a + 0.5) / n
+            for j in range(cols * n):
+                x = (j + 0.5) / n
+                w = inverse[2, 0] * x + inverse[2, 1] * y + inverse[2, 2]
+                r[a, j] = (inverse[1, 0] * x + inverse[1, 1] * y + inverse[1, 2]) / w - 0.5
+                q[a, j] = (inverse[0, 0] * x + inverse[0, 1] * y + inverse[0, 2]) / w - 0.5
+        total = np.empty(channels, np.float32)
         for j in range(cols):
-            x = j + 0.5
-            w = inverse[2, 0] * x + inverse[2, 1] * y + inverse[2, 2]
-            r[j] = (inverse[1, 0] * x + inverse[1, 1] * y + inverse[1, 2]) / w - 0.5
-            q[j] = (inverse[0, 0] * x + inverse[0, 1] * y + inverse[0, 2]) / w - 0.5
-        for j in range(cols):
-            if not (0.0 <= r[j] <= last_row and 0.0 <= q[j] <= last_col):
-                for ch in range(channels):
-                    out[i, j, ch] = math.nan
-                    clipped[i, j, ch] = False
-                continue
-            a, b = int(r[j]), int(q[j])
-            wy, wx = np.float32(r[j] - a), np.float32(q[j] - b)
-            a1, b1 = min(a + 1, last_row), min(b + 1, last_col)
+            total[:] = 0.0
+            outside = False
+            for a in range(n):
+                for b in range(j * n, (j + 1) * n):
+                    ra, qb = r[a, b], q[a, b]
+                    if not (0.0 <= ra <= last_row and 0.0 <= qb <= last_col):
+                        outside = True
+                        continue
+                    k, m = int(ra), int(qb)
+                    wy, wx = np.float32(ra - k), np.float32(qb - m)
+                    k1, m1 = min(k + 1, last_row), min(m + 1, last_col)
+                    for ch in range(channels):
+                        top = image[k, m, ch]
+                        if wx > 0.0:
+                            top += wx * (image[k, m1, ch] - top)
+                        if wy > 0.0:
+                            bottom = image[k1, m, ch]
+                            if wx > 0.0:
+                                bottom += wx * (image[k1, m1, ch] - bottom)
+                            top += wy * (bottom - top)
+                        total[ch] += top
             for ch in range(channels):
-                top = image[a, b, ch]
-                if wx > 0.0:
-                    top += wx * (image[a, b1, ch] - top)
-                if wy > 0.0:
-                    bottom = image[a1, b, ch]
-                    if wx > 0.0:
-                        bottom += wx * (image[a1, b1, ch] - bottom)
-                    top += wy * (bottom - top)
-                out[i, j, ch] = top
-                clipped[i, j, ch] = top != top
+                value = math.nan if outside else total[ch] / np.float32(n * n)
+                out[i, j, ch] = value
+                clipped[i, j, ch] = not outside and value != value
