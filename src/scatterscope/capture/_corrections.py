@@ -166,11 +166,31 @@ class Rectify:
         return out, clipped
 
 
+@njit(cache=True, inline="always")
+def _lerp(image, r, q, ch):
+    """The raw ``image`` at the continuous array point ``(r, q)`` (inside the frame), bilinear, from its neighbours of
+    non-zero weight only."""
+    last_row, last_col = image.shape[0] - 1, image.shape[1] - 1
+    k, m = int(r), int(q)
+    wy, wx = np.float32(r - k), np.float32(q - m)
+    k1, m1 = min(k + 1, last_row), min(m + 1, last_col)
+    top = image[k, m, ch]
+    if wx > 0.0:
+        top += wx * (image[k, m1, ch] - top)
+    if wy > 0.0:
+        bottom = image[k1, m, ch]
+        if wx > 0.0:
+            bottom += wx * (image[k1, m1, ch] - bottom)
+        top += wy * (bottom - top)
+    return top
+
+
 @njit(parallel=True, cache=True)
 def _bilinear(image, inverse, n, out, clipped):
     """``Rectify.resample``'s pass: the ``n`` x ``n`` points of each grid pixel taken to the raw frame by ``inverse``
     (the homography's inverse), a row of points at a time (apart from the gathers, which it speeds by a fifth), each
-    drawn from its raw neighbours of non-zero weight (a NaN among them makes the pixel NaN), and averaged."""
+    drawn from its raw neighbours of non-zero weight (a NaN among them makes the pixel NaN), and averaged; one point,
+    the centre, without a sum (the common case, a fifth of the time)."""
     rows, cols, channels = out.shape
     last_row, last_col = image.shape[0] - 1, image.shape[1] - 1
     for i in prange(rows):
@@ -182,30 +202,28 @@ def _bilinear(image, inverse, n, out, clipped):
                 w = inverse[2, 0] * x + inverse[2, 1] * y + inverse[2, 2]
                 r[a, j] = (inverse[1, 0] * x + inverse[1, 1] * y + inverse[1, 2]) / w - 0.5
                 q[a, j] = (inverse[0, 0] * x + inverse[0, 1] * y + inverse[0, 2]) / w - 0.5
-        total = np.empty(channels, np.float32)
         for j in range(cols):
-            total[:] = 0.0
+            if n == 1:
+                if 0.0 <= r[0, j] <= last_row and 0.0 <= q[0, j] <= last_col:
+                    for ch in range(channels):
+                        value = _lerp(image, r[0, j], q[0, j], ch)
+                        out[i, j, ch] = value
+                        clipped[i, j, ch] = value != value
+                else:
+                    for ch in range(channels):
+                        out[i, j, ch] = math.nan
+                        clipped[i, j, ch] = False
+                continue
             outside = False
             for a in range(n):
                 for b in range(j * n, (j + 1) * n):
-                    ra, qb = r[a, b], q[a, b]
-                    if not (0.0 <= ra <= last_row and 0.0 <= qb <= last_col):
-                        outside = True
-                        continue
-                    k, m = int(ra), int(qb)
-                    wy, wx = np.float32(ra - k), np.float32(qb - m)
-                    k1, m1 = min(k + 1, last_row), min(m + 1, last_col)
-                    for ch in range(channels):
-                        top = image[k, m, ch]
-                        if wx > 0.0:
-                            top += wx * (image[k, m1, ch] - top)
-                        if wy > 0.0:
-                            bottom = image[k1, m, ch]
-                            if wx > 0.0:
-                                bottom += wx * (image[k1, m1, ch] - bottom)
-                            top += wy * (bottom - top)
-                        total[ch] += top
+                    outside |= not (0.0 <= r[a, b] <= last_row and 0.0 <= q[a, b] <= last_col)
             for ch in range(channels):
-                value = math.nan if outside else total[ch] / np.float32(n * n)
+                total = np.float32(0.0)
+                if not outside:
+                    for a in range(n):
+                        for b in range(j * n, (j + 1) * n):
+                            total += _lerp(image, r[a, b], q[a, b], ch)
+                value = math.nan if outside else total / np.float32(n * n)
                 out[i, j, ch] = value
                 clipped[i, j, ch] = not outside and value != value
