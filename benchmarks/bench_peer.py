@@ -54,6 +54,13 @@ def lit_spans(pattern, length):
     return [(max(a, 0.0), min(a + w, length)) for a in starts if min(a + w, length) > max(a, 0.0)]
 
 
+def plate(t, wall, ya, yb, za, zb):
+    """A black rectangle 1 mm outside the entry wall at x = ``wall`` (mm), over ``[ya, yb] x [za, zb]``, normal along x."""
+    return {"type": "rectangle", "bsdf": {"type": "diffuse", "reflectance": 0.0},
+            "to_world": t().translate([wall - 1.0, (ya + yb) / 2, (za + zb) / 2]) @ t().rotate([0, 1, 0], 90)
+            @ t().scale([(zb - za) / 2, (yb - ya) / 2, 1])}
+
+
 def scene(mi, cap, pattern, spp, medium):
     """The capture's tank in Mitsuba, lengths in mm, under ``pattern`` (``None``: the full image)."""
     t = mi.ScalarTransform4f
@@ -64,13 +71,8 @@ def scene(mi, cap, pattern, spp, medium):
     width, depth = x1 - x0, cap.height_mm
     far = 10 * max(width, y1 - y0)
 
-    def plate(ya, yb, za, zb):  # black, just outside the entry wall, normal along x
-        return {"type": "rectangle", "bsdf": {"type": "diffuse", "reflectance": 0.0},
-                "to_world": t().translate([x0 - 1.0, (ya + yb) / 2, (za + zb) / 2]) @ t().rotate([0, 1, 0], 90)
-                @ t().scale([(zb - za) / 2, (yb - ya) / 2, 1])}
-
     edges = [y0 - far] + [ey0 * px + u * px for span in lit_spans(pattern, ey1 - ey0) for u in span] + [y1 + far]
-    plates = {f"dark_{k}": plate(a, b, z0, z1) for k, (a, b) in enumerate(zip(edges[::2], edges[1::2])) if b > a}
+    plates = {f"dark_{k}": plate(t, x0, a, b, z0, z1) for k, (a, b) in enumerate(zip(edges[::2], edges[1::2])) if b > a}
     cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
     return mi.load_dict({
         "type": "scene",
@@ -87,7 +89,8 @@ def scene(mi, cap, pattern, spp, medium):
                  "interior": {"type": "homogeneous", "sigma_t": medium["sigma_t"], "albedo": medium["albedo"],
                               "phase": {"type": "hg", "g": medium["g"]}}},
         "sun": {"type": "directional", "direction": [1, 0, 0], "irradiance": 1.0},
-        "below": plate(y0 - far, y1 + far, -far, z0), "above": plate(y0 - far, y1 + far, z1, far), **plates})
+        "below": plate(t, x0, y0 - far, y1 + far, -far, z0), "above": plate(t, x0, y0 - far, y1 + far, z1, far),
+        **plates})
 
 
 def within(values, truth):

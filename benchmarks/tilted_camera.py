@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import tifffile
 from bench_mitsuba import load_mitsuba
+from bench_peer import lit_spans, plate
 
 from scatterscope import Pattern
 
@@ -57,24 +58,13 @@ def camera(mi, tilt, distance, size, spp, orthographic=False):
             "sampler": {"type": "independent", "sample_count": spp}}
 
 
-def plate(t, ya, yb, za, zb):
-    return {"type": "rectangle", "bsdf": {"type": "diffuse", "reflectance": 0.0},
-            "to_world": t().translate([-1.0, (ya + yb) / 2, (za + zb) / 2]) @ t().rotate([0, 1, 0], 90)
-            @ t().scale([(zb - za) / 2, (yb - ya) / 2, 1])}
-
-
 def tank(mi, sensor, pattern):
     """The medium under ``pattern`` (``None``: every entry ray lit)."""
     t = mi.ScalarTransform4f
     far = 400.0
-    length = (ENTRY[1] - ENTRY[0]) / PIXEL
-    if pattern is None:
-        spans = [(0.0, length)]
-    else:
-        starts = pattern.shift + 2 * pattern.width * np.arange(-1, int(length // (2 * pattern.width)) + 2)
-        spans = [(max(s, 0.0), min(s + pattern.width, length)) for s in starts if min(s + pattern.width, length) > max(s, 0.0)]
+    spans = lit_spans(pattern, (ENTRY[1] - ENTRY[0]) / PIXEL)
     edges = [-far] + [ENTRY[0] + u * PIXEL for span in spans for u in span] + [far]
-    dark = {f"dark_{k}": plate(t, a, b, *SHEET) for k, (a, b) in enumerate(zip(edges[::2], edges[1::2])) if b > a}
+    dark = {f"dark_{k}": plate(t, 0.0, a, b, *SHEET) for k, (a, b) in enumerate(zip(edges[::2], edges[1::2])) if b > a}
     w, h, d = TANK
     return mi.load_dict({
         "type": "scene", "integrator": {"type": "volpath", "max_depth": -1, "rr_depth": 5}, "sensor": sensor,
@@ -83,7 +73,7 @@ def tank(mi, sensor, pattern):
                  "interior": {"type": "homogeneous", "sigma_t": MEDIUM["sigma_t"], "albedo": MEDIUM["albedo"],
                               "phase": {"type": "hg", "g": MEDIUM["g"]}}},
         "sun": {"type": "directional", "direction": [1, 0, 0], "irradiance": 1.0},
-        "below": plate(t, -far, far, -far, SHEET[0]), "above": plate(t, -far, far, SHEET[1], far), **dark})
+        "below": plate(t, 0.0, -far, far, -far, SHEET[0]), "above": plate(t, 0.0, -far, far, SHEET[1], far), **dark})
 
 
 def board(mi, sensor):
