@@ -44,6 +44,30 @@ def test_init_finds_the_entry_direction_and_stripes_of_a_simulated_capture(tmp_p
     assert "+-" in capsys.readouterr().out and (folder / "init_preview.png").is_file()
 
 
+def test_init_finds_the_lit_span_and_width_of_a_blurred_capture(tmp_path):
+    # a blur of 0.5 px (a camera's optics, a rectification's resampling), each pixel the mean of its blurred square:
+    # the threshold's first lit pixel along the wall is then a partly lit one, whose neighbour still rises (the level
+    # carried back from them put the span's end 0.36 px out), and the blur cuts the stripes at the span's ends
+    # unevenly (fitted there too, the width came out 1.3 % wide, 4.05 px). Found now: 0.02 px, 3.999 px.
+    cap = tmp_path / "cap"
+    assert main(["simulate", *MEDIUM, "--size", "40x30", "--out", str(cap)]) == 0
+    truth = tomllib.loads((cap / "capture.toml").read_text())
+    black = truth["camera"]["black_level"]
+    folder = tmp_path / "lab"
+    folder.mkdir()
+    for path in cap.glob("*.tiff"):
+        light = np.repeat(np.repeat(tifffile.imread(path).astype(float) - black, 4, axis=0), 4, axis=1)
+        light = gaussian_filter(light, 4 * 0.5, mode="constant").reshape(30, 4, 40, 4).mean(axis=(1, 3))
+        tifffile.imwrite(folder / path.name, np.clip(np.rint(light + black), 0, 65535).astype(np.uint16))
+    assert main(["init", str(folder), "--images", "stripe_*.tiff", "--full", "full.tiff", "--pixel-size", "0.5",
+                 "--black-level", str(black)]) == 0
+    found = tomllib.loads((folder / "capture.toml").read_text())
+    entry, true_entry = np.array(found["light"]["entry"]), np.array(truth["light"]["entry"])
+    np.testing.assert_allclose(entry[:, 1], true_entry[:, 1], atol=0.1)  # along the wall
+    np.testing.assert_allclose(entry[:, 0], true_entry[:, 0], atol=0.3)  # across it the blur hides the wall's pixel
+    assert found["patterns"]["width_px"] == pytest.approx(truth["patterns"]["width_px"], rel=0.005)
+
+
 def test_init_puts_shuffled_names_in_shift_order(tmp_path):
     cap = tmp_path / "cap"
     assert main(["simulate", *MEDIUM, "--size", "40x30", "--shifts", "4", "--out", str(cap)]) == 0

@@ -16,7 +16,8 @@ sum):
   pixels across the beam the light starts where the full image rises from
   the background to the beam (sub-pixel from the partly lit pixel), and the
   lit span along the wall is where it does;
-- **stripes**: each pixel near the entry traced back along the beam to the
+- **stripes**: each pixel near the entry (2 px clear of the lit span's ends,
+  where a blur cuts the stripes unevenly) traced back along the beam to the
   point ``u`` where its ray entered; every image's values against ``u`` are
   fitted with one period ``2 w`` and a phase per image (least squares,
   period searched); the phases give the shift order, image 0's the origin
@@ -38,6 +39,7 @@ MIN_CONTRAST = 0.1  # stripes with less contrast at the entry are not resolved
 LENGTH = 30  # px of the beam from the wall over which the rays' slope is fitted
 REACH = 0.05  # the rays' slope is fitted where the images' swing is above this fraction of its top
 SHARPEST = 2.5  # px: the shortest third harmonic's period the slope is aligned by (2 px is the pixels' Nyquist limit)
+CLEAR = 2.0  # px of the lit span's ends left out of the stripes' fit: a blur there cuts the stripes unevenly
 THIRD = 0.07  # third over first harmonic above which the patterns are stripes (0.15 for 4-px stripes blurred 0.5 px)
 
 
@@ -86,17 +88,31 @@ def _axis(stack, lit):
     return math.degrees(math.atan2(across[0], -across[1]))
 
 
-def _rise(profile, first):
-    """Where ``profile`` (dark before index ``first``, lit from it) crosses half of the lit level just inside it:
-    the edge of a sharp step through a partly lit pixel, and of a blurred one alike; continuous coordinate."""
-    inside = profile[first + 1:first + 3]
-    level = inside[0] ** 2 / inside[1] if len(inside) == 2 and inside.min() > 0 else profile[first]  # carried back one px
-    half = 0.5 * level
-    before = profile[first - 1] if first >= 1 else 0.0  # beyond the frame is dark
-    if profile[first] >= half:
-        edge = first - 0.5 + (half - before) / max(profile[first] - before, 1e-300)
+def _rise(profile, first, decays=True):
+    """Where ``profile`` (dark before index ``first``, lit from it) crosses half of its lit level: the edge of a sharp
+    step through a partly lit pixel, and of a blurred one alike; continuous coordinate.
+
+    Where the light ``decays`` away from the edge (along the rays) the level is the one just inside carried back a
+    pixel (exponentially, from ``first + 1`` and ``first + 2``); where it does not (along the wall), the mean 2 to 5 px
+    past ``first``, beyond the rise of an edge that the optics or a rectification's resampling blurred (``first``, a
+    threshold's first pixel, is then the partly lit one, whose next pixel still rises: carried back from there, the
+    level fell and the lit span came out 0.3 px too long).
+    """
+    inside = profile[first + 1:first + 3] if decays else profile[first + 2:first + 6]
+    if len(inside) < 2 or inside.min() <= 0:
+        level = float(profile[min(first, len(profile) - 1)])
     else:
-        edge = first + 0.5 + (half - profile[first]) / max(profile[first + 1] - profile[first], 1e-300)
+        level = float(inside[0] ** 2 / inside[1] if decays else inside.mean())
+
+    def lit(i):  # the share of pixel i lit; beyond the frame is dark
+        return float(profile[i]) / max(level, 1e-300) if i >= 0 else 0.0
+
+    edge = first + 1.5
+    for i in range(first - 1, min(first + 3, len(profile))):
+        before, here = lit(i - 1), lit(i)
+        if here >= 0.5:
+            edge = i - 0.5 + (0.5 - before) / max(here - before, 1e-300)
+            break
     return min(max(edge, first - 1.5), first + 1.5)  # a row that hardly rises (noise at a dim beam's side) says no more
 
 
@@ -117,8 +133,8 @@ def _wall(full, lit, slope):
     if len(rows) < 4:
         raise LocateError("no beam found: fewer than 4 lit pixels along the wall")
     column = full[:, c]
-    lo = _rise(column, int(rows[0]))
-    hi = len(column) - _rise(column[::-1], len(column) - 1 - int(rows[-1]))
+    lo = _rise(column, int(rows[0]), decays=False)
+    hi = len(column) - _rise(column[::-1], len(column) - 1 - int(rows[-1]), decays=False)
     back = slope * (c + 0.5 - x0)  # from the column's centre back along the rays to the wall
     sd = float(1.2533 * np.std(edges) / math.sqrt(len(edges)))  # of a median
     return x0, sd, lo - back, hi - back
@@ -200,8 +216,9 @@ def _stripes(images, lit, x0, slope, span, kind):
     6 px of the beam traced back along the rays (the frame where the light travels roughly +x)."""
     y_lo, y_hi = span
     yy, xx = np.mgrid[0:lit.shape[0], 0:lit.shape[1]] + 0.5
-    near = lit & (xx > x0) & (xx < x0 + 6)
-    y_wall = (yy - slope * (xx - x0))[near]
+    traced, clear = yy - slope * (xx - x0), min(CLEAR, (y_hi - y_lo) / 8)
+    near = lit & (xx > x0) & (xx < x0 + 6) & (traced > y_lo + clear) & (traced < y_hi - clear)
+    y_wall = traced[near]
     values = images[:, near]
     low, high = values.min(axis=0), values.max(axis=0)
     contrast = float(np.median((high - low) / np.maximum(high + low, 1e-12)))
