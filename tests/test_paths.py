@@ -12,10 +12,11 @@ SLAB = Slab(8.0, (3.0, 5.0))
 PATTERNS = [Pattern(4.0, 0.0, blur=0.3), Pattern(4.0, 2.0), None]
 
 
-@pytest.mark.parametrize("index", [1.0, 1.33])
-def test_reweighting_at_the_anchor_is_render_slab(index):
+@pytest.mark.parametrize("index, camera", [(1.0, None), (1.33, None), (1.33, (70.0, 20.0, 150.0))],
+                         ids=["overhead", "refracting", "tilted-camera"])
+def test_reweighting_at_the_anchor_is_render_slab(index, camera):
     # The same streams and draws: the tallies agree to the float32 rounding of the kept contributions.
-    slab = Slab(8.0, (3.0, 5.0), index)
+    slab = Slab(8.0, (3.0, 5.0), index, camera=camera)
     direct = render_slab(Medium(0.25, 1.0, 0.4), GEO, slab=slab, bounces=9, pattern=PATTERNS, photons=40_000, tail=(4, 0.25))
     paths = trace_paths(Medium(0.25, 1.0, 0.4), GEO, slab=slab, bounces=9, photons=40_000, tail=(4, 0.25))
     images = paths.unit_images(0.25, 0.4, PATTERNS)

@@ -2,6 +2,7 @@
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -45,6 +46,39 @@ def test_single_scattering_matches_its_closed_form(direction):
     u, _ = geo.entry_coordinates()
     inside = geo.beam_mask() & (u > 1.5) & (u < geo.entry_length - 1.5)  # pixels the beam's edges do not cut
     np.testing.assert_allclose(exact[inside], brute[inside], rtol=1e-3)
+
+
+@pytest.mark.parametrize("index, tilt", [(1.0, 0.0), (1.0, 30.0), (1.33, 0.0), (1.33, 30.0)])
+def test_a_cameras_first_order_matches_the_closed_form(index, tilt):
+    # A pinhole 200 px from the sheet's middle, over the tank's centre or tilted 30 deg toward the beam's travel:
+    # the Monte Carlo's next events toward it (each tallied where it is seen, weighted to the radiance of the line
+    # of sight) against the closed form's quadrature along each pixel's line. The camera changes the sum by 6-78 %
+    # (the beam's angle to the lines, their length, the surface's transmittance); measured within 0.2 % of it, and
+    # column by column (the parallax of the sheet's heights, +-0.6 px at 30 deg) within 2 %, the noise's size. Made
+    # wrong on purpose: without the Jacobian the refracting case sat 1.5 % low, the values bilinear instead of their
+    # logarithm 0.55 % low at 30 deg.
+    geo = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), 0.0)
+    a = np.radians(tilt)
+    slab = Slab(8.0, (3.0, 5.0), index, camera=(40.0 + 200.0 * np.sin(a), 30.0, 4.0 + 200.0 * np.cos(a)))
+    b = render_slab(Medium(0.25, 1.0, 0.3), geo, slab=slab, bounces=1, photons=2_000_000, seed=3, exact_first=False)
+    exact = slab_single(Medium(0.25, 1.0, 0.3), geo, slab=slab) / 0.25
+    overhead = slab_single(Medium(0.25, 1.0, 0.3), geo, slab=replace(slab, camera=None)) / 0.25
+    band = geo.beam_mask() & (np.arange(80)[None, :] >= 2) & (np.arange(80)[None, :] < 20)
+    noise = np.sqrt((b.unit_stderr[0][band] ** 2).sum()) / exact[band].sum()
+    assert abs(exact[band].sum() / overhead[band].sum() - 1.0) > 0.05
+    assert b.unit_images[0][band].sum() / exact[band].sum() == pytest.approx(1.0, abs=max(1e-3, 4 * noise))
+    columns = [np.where(band, image, 0.0).sum(axis=0)[2:20] for image in (b.unit_images[0], exact)]
+    np.testing.assert_allclose(columns[0], columns[1], rtol=0.03)
+
+
+def test_a_camera_far_overhead_is_the_overhead_model():
+    geo = Geometry((0, 0, 40, 30), ((0.0, 5.0), (0.0, 25.0)), 10.0)
+    far, overhead = Slab(8.0, (3.0, 5.0), 1.33, camera=(20.0, 15.0, 1e7)), Slab(8.0, (3.0, 5.0), 1.33)
+    one, two = (render_slab(Medium(0.25, 1.0, 0.3), geo, slab=s, bounces=4, photons=20_000) for s in (far, overhead))
+    # the same draws; a parallax of 1e-6 px lights the pixels beside the beam by a millionth of it, and moves the
+    # rare collision within that of a pixel's edge into the next
+    np.testing.assert_allclose(one.unit_images.sum(axis=(1, 2)), two.unit_images.sum(axis=(1, 2)), rtol=1e-5)
+    assert np.mean(~np.isclose(one.unit_images, two.unit_images, rtol=1e-4, atol=1e-6 * two.unit_images.max())) < 1e-3
 
 
 @pytest.mark.parametrize("direction", [0.0, 20.0])

@@ -20,11 +20,12 @@ from numba import njit, prange
 from ..patterns import irradiance
 from ..phase import hg, sample_hg
 
-__all__ = ["GONE", "OUTSIDE", "uniform", "exit_distance", "fresnel", "turn", "fly", "walk_slab", "no_record",
-           "no_images"]
+__all__ = ["GONE", "OUTSIDE", "OVERHEAD", "uniform", "exit_distance", "fresnel", "turn", "fly", "toward_camera",
+           "walk_slab", "no_record", "no_images"]
 
 GONE = -2  # walk_slab's record: the photon has left, no later collision
 OUTSIDE = -1  # a collision outside every pixel: not tallied
+OVERHEAD = (0.0, 0.0, -1.0, 0.0)  # walk_slab's camera: far above, every pixel seen straight down
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -116,37 +117,79 @@ def fly(px, py, pz, dx, dy, dz, w, nx, ny, h, sigma_t, index, state):
         flown += reach
 
 
+@njit(cache=True)
+def _sight(px, py, pz, camera, h, index):
+    """``toward_camera`` without the weight: direction, length up and the point seen at, for a camera not overhead."""
+    cx, cy, cz, zref = camera
+    ax, ay, az = cx - px, cy - py, cz - pz
+    norm = math.sqrt(ax * ax + ay * ay + az * az)
+    ax, ay, az = ax / norm, ay / norm, az / norm
+    ox, oy = ax / index, ay / index
+    oz = math.sqrt(max(1.0 - ox * ox - oy * oy, 0.0))
+    climb = (h - pz) / oz
+    drop = (h - zref) / az
+    return ox, oy, oz, climb, px + ox * climb - ax * drop, py + oy * climb - ay * drop
+
+
+@njit(cache=True)
+def toward_camera(px, py, pz, camera, h, index):
+    """How the camera sees the point ``(px, py, pz)`` of the slab: the direction ``(ox, oy, oz)`` toward it in the
+    liquid, the length from the point up to the surface along it, the point ``(gx, gy)`` of the images it is seen at,
+    and the weight that makes a collision's tally there the radiance of the line of sight.
+
+    ``camera = (cx, cy, cz, zref)``: its centre (px; ``cz``, the height above the floor, <= 0: ``OVERHEAD``) and the
+    height of the plane the images were rectified on. The ray toward the centre leaves the surface refracted (its
+    horizontal part ``n`` times the liquid's, Snell), and is seen where it would cross the reference plane in air
+    (the board was calibrated in the empty tank). The direction in air is taken from the point, not from where the
+    refracted ray leaves: the same to first order in the depth over the camera's distance. A pixel's tally sums
+    the collisions in the horizontal area it sees at their height per unit of its own, and a line of sight crosses
+    a layer ``dz`` in ``dz / oz``: the weight is the Jacobian of the seen point in the collision's, over ``oz``
+    (1 overhead; the Jacobian by central differences of 1e-3 px).
+    """
+    if camera[2] <= 0.0:
+        return 0.0, 0.0, 1.0, h - pz, px, py, 1.0
+    ox, oy, oz, climb, gx, gy = _sight(px, py, pz, camera, h, index)
+    d = 1e-3
+    xa = _sight(px + d, py, pz, camera, h, index)
+    xb = _sight(px - d, py, pz, camera, h, index)
+    ya = _sight(px, py + d, pz, camera, h, index)
+    yb = _sight(px, py - d, pz, camera, h, index)
+    jac = ((xa[4] - xb[4]) * (ya[5] - yb[5]) - (xa[5] - xb[5]) * (ya[4] - yb[4])) / (4.0 * d * d)
+    return ox, oy, oz, climb, gx, gy, abs(jac) / oz
+
+
 @njit(parallel=True, cache=True)
-def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, nx, ny, patterns, images, fields,
-              record):
+def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, camera, nx, ny, patterns, images,
+              fields, record):
     """The slab's photons on the ``nx`` x ``ny`` px grid, batch ``b`` on the stream ``seeds[b]``.
 
     Tallies, each kept empty (first axis 0) when not wanted:
 
     - ``images[batch, pattern, order, y, x]``: the next event toward the
-      camera, straight up, for every row ``(code, width, shift, blur)`` of
+      camera (``toward_camera``; straight up when ``OVERHEAD``), tallied at
+      the pixel it is seen at, for every row ``(code, width, shift, blur)`` of
       ``patterns``; ``fields[batch, order - 1, azimuth, y, x]``: for the first
       pattern, the collision estimate of the fluence of order-k light by the
       azimuth it arrived from (the bin centred on the beam first);
-    - ``record = (pix, contrib, dist, up, scat, u)``: every collision of
-      photon ``p = b * per_batch + j``, for reweighting (``paths.py``): its
-      pixel (``OUTSIDE``; ``GONE`` after the last), the same next-event
-      contribution at full light, the length of the whole path from the
-      entry to the surface through it, its incoming ``dz``, the cosine it
-      scattered by, and the photon's entry ``u``.
+    - ``record = (pix, contrib, dist, view, scat, u)``: every collision of
+      photon ``p = b * per_batch + j``, for reweighting (``paths.py``): the
+      pixel it is seen at (``OUTSIDE``; ``GONE`` after the last), the same
+      next-event contribution at full light, the length of the whole path
+      from the entry to the surface through it, the cosine of its incoming
+      direction with the one toward the camera, the cosine it scattered
+      by, and the photon's entry ``u``.
 
     Weights are at albedo 1 (``sigma_s = sigma_t``). The draws of a photon
     are the same in both tallies, except that ``images`` skips a photon no
     pattern lights before drawing its depth.
     """
-    pix, contrib, dist, up, scat, u_out = record
+    pix, contrib, dist, view, scat, u_out = record
     recording = pix.shape[0] > 0
     bounces = pix.shape[1] if recording else images.shape[2]
     n_patterns = patterns.shape[0]
     n_fields, n_phi = fields.shape[1], fields.shape[2]
     phi0 = math.atan2(wy, wx)
     ex, ey, tx, ty, length = entry
-    transmittance = (1.0 - fresnel(1.0, index)) / (index * index)  # out through the surface, straight up (n^2 law)
     for b in prange(seeds.shape[0]):
         state = np.array([seeds[b]], dtype=np.uint64)
         lit = np.empty(n_patterns)
@@ -171,22 +214,26 @@ def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, n
                     if recording:
                         pix[p, k:] = GONE
                     break
-                ix, iy = int(px), int(py)
+                ox, oy, oz, climb, gx, gy, seen = toward_camera(px, py, pz, camera, h, index)
+                ix, iy = int(math.floor(gx)), int(math.floor(gy))
                 inside = 0 <= ix < nx and 0 <= iy < ny and 0.0 <= pz <= h
                 if recording or inside:
-                    e = w * hg(dz, g) * math.exp(-sigma_t * (h - pz)) * transmittance
+                    cos_view = dx * ox + dy * oy + dz * oz
+                    # out through the surface (n^2 law for the radiance)
+                    e = (w * seen * hg(cos_view, g) * math.exp(-sigma_t * climb) * (1.0 - fresnel(oz, index))
+                         / (index * index))
                 if recording:
                     pix[p, k] = iy * nx + ix if inside else OUTSIDE
                     contrib[p, k] = e
-                    dist[p, k] = path + (h - pz)
-                    up[p, k] = dz
+                    dist[p, k] = path + climb
+                    view[p, k] = cos_view
                 elif inside:
                     for q in range(n_patterns):
                         images[b, q, k, iy, ix] += e * lit[q]
-                    if 1 <= k <= n_fields:
-                        spin = (math.atan2(dy, dx) - phi0) * n_phi / (2.0 * math.pi)
-                        a = int(math.floor(spin + 0.5)) % n_phi
-                        fields[b, k - 1, a, iy, ix] += w * lit[0] / sigma_t
+                if not recording and 1 <= k <= n_fields and 0 <= int(px) < nx and 0 <= int(py) < ny and 0.0 <= pz <= h:
+                    spin = (math.atan2(dy, dx) - phi0) * n_phi / (2.0 * math.pi)
+                    a = int(math.floor(spin + 0.5)) % n_phi
+                    fields[b, k - 1, a, int(py), int(px)] += w * lit[0] / sigma_t
                 mu = sample_hg(g, uniform(state))
                 if recording:
                     scat[p, k] = mu

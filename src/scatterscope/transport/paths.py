@@ -3,12 +3,13 @@
 ``trace_paths`` runs the photons of ``render_slab`` once, at an anchor
 ``(sigma_t0, g0)``, and keeps each collision: its pixel, its next-event
 contribution, the length ``D`` of the whole path from the entry to the
-surface through it, the cosine ``mu_up`` of its incoming direction with
-``+z`` and the cosine ``mu`` it scattered by. The bounce images at another
+surface through it, the cosine ``mu_view`` of its incoming direction with
+the one toward the camera (``+z`` overhead) and the cosine ``mu`` it
+scattered by. The bounce images at another
 ``(sigma_t, g)`` are the same sums with every contribution times its
 likelihood ratio (importance sampling),
 
-    exp(-(sigma_t - sigma_t0) D) * prod_{earlier collisions} p_g(mu) / p_g0(mu) * p_g(mu_up) / p_g0(mu_up),
+    exp(-(sigma_t - sigma_t0) D) * prod_{earlier collisions} p_g(mu) / p_g0(mu) * p_g(mu_view) / p_g0(mu_view),
 
 ``p`` the 3-D HG. The estimate is unbiased for any ``(sigma_t, g)``, since
 the forced flights and the HG draws reach every path; it is exactly smooth
@@ -27,16 +28,15 @@ import numpy as np
 from numba import get_num_threads, njit, prange
 
 from ..limits import check_memory
-from ..medium import Medium
 from ..phase import henyey_greenstein, hg_ratio, hg_score
 from .beam import beam_fluences, entry_rays, irradiances
 from .kernels import GONE, no_images, walk_slab
-from .slab import SlabBounces, single_scale
+from .slab import SlabBounces, single_unit, view_cosine
 
 __all__ = ["SlabPaths", "trace_paths"]
 
 @njit(parallel=True, cache=True)
-def _reweight(out, starts, pix, contrib, dist, up, scat, lit, dlit, first, d_sigma, g, g0):
+def _reweight(out, starts, pix, contrib, dist, view, scat, lit, dlit, first, d_sigma, g, g0):
     """Add each collision of order ``>= first`` times its likelihood ratio at ``(sigma_t0 + d_sigma, g)`` to
     ``out[group, order, pixel, pattern, 0]``; group ``i`` holds photons ``starts[i]:starts[i + 1]``.
 
@@ -57,9 +57,9 @@ def _reweight(out, starts, pix, contrib, dist, up, scat, lit, dlit, first, d_sig
                 if k >= first and cell >= 0:
                     e = contrib[p, k] * math.exp(-d_sigma * dist[p, k]) * ratio
                     if not same_g:
-                        e *= hg_ratio(up[p, k], g, g0)
+                        e *= hg_ratio(view[p, k], g, g0)
                     if slopes:
-                        e_sigma, e_g = -dist[p, k] * e, e * (score + hg_score(up[p, k], g))
+                        e_sigma, e_g = -dist[p, k] * e, e * (score + hg_score(view[p, k], g))
                         for q in range(n_patterns):
                             img[k, cell, q, 0] += e * lit[p, q]
                             img[k, cell, q, 1] += e_sigma * lit[p, q]
@@ -81,7 +81,7 @@ class _Run:
     pix: np.ndarray
     contrib: np.ndarray
     dist: np.ndarray
-    up: np.ndarray
+    view: np.ndarray
     scat: np.ndarray
     u: np.ndarray
     per_batch: int
@@ -133,7 +133,7 @@ class SlabPaths:
             lit = irradiances(u, patterns)
 
             def closed(s, irradiance):
-                return single_scale(Medium(s, 1.0, 0.0), self.slab) / s * beam_fluences(self.geometry, s, irradiance)
+                return single_unit(s, 0.0, self.geometry, self.slab, beam_fluences(self.geometry, s, irradiance))
 
             if False in missing:
                 kept[False] = closed(sigma_t, lit)
@@ -144,9 +144,10 @@ class SlabPaths:
         value = kept[False]
         if slopes:
             value = np.stack([value, kept[True][0], np.zeros_like(value), kept[True][1]])
-        value = value * float(henyey_greenstein(0.0, g) / henyey_greenstein(0.0, 0.0))
+        cos = view_cosine(self.slab, self.geometry)
+        value = value * (henyey_greenstein(cos, g) / henyey_greenstein(cos, 0.0))
         if slopes:
-            value[2] = value[0] * hg_score(0.0, g)  # I_1 goes as p_g(pi/2)
+            value[2] = value[0] * hg_score.py_func(cos, g)  # I_1 goes as p_g at the beam's angle to the line of sight
         return value
 
     def unit_images(self, sigma_t, g, patterns, per_batch=False, slopes=False, halves=False):
@@ -167,7 +168,7 @@ class SlabPaths:
         out = np.zeros((groups, self.bounces, geometry.ny * geometry.nx, len(patterns), columns))
         bounds = np.linspace(0, self.batches, groups + 1).astype(np.int64)
         for run, (lit, slope) in zip(self.runs, self._lit(patterns, slopes)):
-            _reweight(out, bounds * run.per_batch, run.pix, run.contrib, run.dist, run.up, run.scat, lit, slope,
+            _reweight(out, bounds * run.per_batch, run.pix, run.contrib, run.dist, run.view, run.scat, lit, slope,
                       run.first, float(sigma_t) - self.sigma_t, float(g), self.g)
         # the contributions are at albedo 1 of the anchor: order k at sigma_s = sigma_t0, hence sigma_t0^-k
         out *= (self.sigma_t ** -np.arange(1.0, self.bounces + 1))[:, None, None, None]
@@ -206,8 +207,8 @@ def _run(sigma_t, geometry, slab, g, bounces, photons, seeds, batches, first):
     wx, wy = geometry.direction
     walk_slab(seeds.generate_state(batches, dtype=np.uint64), per_batch, (ex, ey, tx, ty, geometry.entry_length), wx, wy,
               geometry.beam_width * (z1 - z0) / per_batch, (z0, z1), float(slab.height), float(sigma_t), float(g),
-              float(slab.index), geometry.nx, geometry.ny, *no_images(),
-              (run.pix, run.contrib, run.dist, run.up, run.scat, run.u))
+              float(slab.index), slab.seen_from, geometry.nx, geometry.ny, *no_images(),
+              (run.pix, run.contrib, run.dist, run.view, run.scat, run.u))
     return run
 
 

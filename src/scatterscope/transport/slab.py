@@ -11,13 +11,23 @@ flight reaching it with the Fresnel reflectance (all of it past the
 critical angle), and the camera sees the radiance through it times
 ``(1 - R(0)) / n^2`` (``Slab.camera_transmittance``).
 
-The image of bounce ``k`` is the radiance toward ``+z`` of the light
+The image of bounce ``k`` is the radiance toward the camera of the light
 scattered for the ``k``-th time, attenuated up to the surface, averaged over
-each pixel:
+each pixel. The camera is overhead and far away by default (every pixel
+seen straight up, ``+z``); a ``Slab.camera`` centre makes each point seen
+along its own line toward it, refracted at the surface, at the pixel where
+that line crosses the plane the images were rectified on
+(``kernels.toward_camera``): a tilted camera sees the beam at another
+scattering angle, through a longer path, and each height of the sheet
+shifted (parallax).
 
 - ``I_1`` in closed form (``slab_single``): ``sigma_s p(pi/2)
   * integral over the pixel of exp(-sigma_t d) dA * integral over the sheet
-  of exp(-sigma_t (H - z)) dz``, with ``p`` the 3-D HG;
+  of exp(-sigma_t (H - z)) dz``, with ``p`` the 3-D HG; with a camera,
+  ``sigma_s p(cos theta) T`` times the integral over the sheet along each
+  pixel's line of sight of ``exp(-sigma_t l(z))`` and the beam's fluence
+  where the line crosses height ``z`` (Gauss-Legendre in ``z``, the fluence
+  interpolated bilinearly), ``theta`` between the beam and the line;
 - ``I_k`` by Monte Carlo (``render_slab``): photons start on the lit rays
   at heights uniform in the sheet; every flight is a forced collision
   (the weight takes the probability of colliding before the walls), and at
@@ -35,6 +45,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -43,10 +54,10 @@ from ..limits import check_memory
 from ..medium import Medium, bounce_weights
 from ..phase import henyey_greenstein
 from .beam import beam_fluence
-from .kernels import no_record, walk_slab
+from .kernels import OVERHEAD, fresnel, no_record, walk_slab
 from .solver import BounceImages
 
-__all__ = ["Slab", "SlabBounces", "slab_single", "render_slab", "slab_orders"]
+__all__ = ["Slab", "SlabBounces", "slab_single", "single_unit", "render_slab", "slab_orders"]
 
 
 @dataclass(frozen=True)
@@ -65,11 +76,19 @@ class Slab:
         (Fresnel, total internal reflection past the critical angle) and the
         camera sees the transmitted radiance, ``T(0) / n^2`` of it. The side
         walls stay index-matched.
+    camera : (float, float, float) or None
+        The camera's centre, px: region-local ``x, y`` and the height above
+        the floor; ``None`` (the default): overhead, far away.
+    reference : float or None
+        Height of the plane the images were rectified on (the board's), px;
+        the sheet's middle by default.
     """
 
     height: float
     sheet: tuple | None = None
     index: float = 1.0
+    camera: tuple | None = None
+    reference: float | None = None
 
     def __post_init__(self):
         if not (math.isfinite(self.height) and self.height > 0):
@@ -79,6 +98,16 @@ class Slab:
         z0, z1 = self.band
         if not 0.0 <= z0 < z1 <= self.height:
             raise ValueError(f"sheet {self.sheet!r} must satisfy 0 <= z0 < z1 <= height = {self.height:g}")
+        if self.camera is not None and not (len(self.camera) == 3 and all(map(math.isfinite, self.camera))
+                                            and self.camera[2] > self.height):
+            raise ValueError(f"camera {self.camera!r} must be three finite numbers, px, its height above the surface's")
+
+    @property
+    def seen_from(self):
+        """``walk_slab``'s camera: ``(cx, cy, cz, reference)``, or ``OVERHEAD``."""
+        if self.camera is None:
+            return OVERHEAD
+        return (*map(float, self.camera), float(sum(self.band) / 2 if self.reference is None else self.reference))
 
     @property
     def band(self):
@@ -102,15 +131,71 @@ class Slab:
         return (math.exp(-sigma_t * (self.height - z1)) - math.exp(-sigma_t * (self.height - z0))) / sigma_t
 
 
-def single_scale(medium, slab):
-    """``I_1`` per unit beam fluence: ``sigma_s p(pi/2)`` times the escape through the depth and the surface."""
-    return (medium.sigma_s * float(henyey_greenstein(0.0, medium.g)) * slab.escape_depth(medium.sigma_t)
-            * slab.camera_transmittance)
+SIGHT_NODES = 8  # Gauss-Legendre nodes over the sheet's heights along a line of sight
+
+
+@lru_cache(maxsize=8)
+def sight(slab, geometry):
+    """Each pixel's line of sight through the sheet, for a slab with a camera: ``(cos, transmittance, weights,
+    lengths, rows, cols)``: the cosine between the beam and the line (in the liquid), the surface's transmittance of
+    radiance along it over the line's cosine with ``+z`` (it crosses a layer ``dz`` in ``dz / cos``), and for each
+    of ``SIGHT_NODES`` heights of the sheet the quadrature weight (px), the length from there up to the surface and
+    the array coordinates where the line crosses that height, ``(nodes, ny, nx)``."""
+    cx, cy, cz, zref = slab.seen_from
+    n, h = slab.index, slab.height
+    gy, gx = np.mgrid[0:geometry.ny, 0:geometry.nx] + 0.5
+    air = np.stack([cx - gx, cy - gy, np.full(gx.shape, cz - zref)])
+    air /= np.linalg.norm(air, axis=0)
+    sx, sy = gx + air[0] * (h - zref) / air[2], gy + air[1] * (h - zref) / air[2]  # where it crosses the surface
+    ox, oy = air[0] / n, air[1] / n
+    oz = np.sqrt(1.0 - ox ** 2 - oy ** 2)
+    wx, wy = geometry.direction
+    transmittance = (1.0 - np.vectorize(fresnel)(oz, n)) / n ** 2
+    z0, z1 = slab.band
+    nodes, weights = np.polynomial.legendre.leggauss(SIGHT_NODES)
+    z = (z0 + z1) / 2 + (z1 - z0) / 2 * nodes
+    lengths = (h - z)[:, None, None] / oz
+    return (wx * ox + wy * oy, transmittance / oz, (z1 - z0) / 2 * weights, lengths, sy - oy * lengths - 0.5,
+            sx - ox * lengths - 0.5)
+
+
+def single_unit(sigma_t, g, geometry, slab, fluences):
+    """``I_1 / sigma_s`` of the slab, ``(C, ny, nx)``, from ``fluences`` ``(C, ny, nx)``: ``beam_fluences`` at
+    ``sigma_t`` (1/px), per unit height of the sheet; overhead, each pixel's own; with a camera, taken where each
+    line of sight crosses the sheet (``sight``)."""
+    if slab.camera is None:
+        return float(henyey_greenstein(0.0, g)) * slab.escape_depth(sigma_t) * slab.camera_transmittance * fluences
+    cos, transmittance, weights, lengths, rows, cols = sight(slab, geometry)
+    out = np.zeros(fluences.shape)
+    for weight, length, r, c in zip(weights, lengths, rows, cols):
+        out += weight * np.exp(-sigma_t * length) * np.stack([_between(f, r, c) for f in fluences])
+    return henyey_greenstein(cos, g) * transmittance * out
+
+
+def _between(image, rows, cols):
+    """``image`` (pixel means) at array points: bilinear in its logarithm among lit pixels, exact for the beam's
+    exponential decay (bilinear in the values put a pixel half-way along an 0.25/px decay 0.8 % high); bilinear
+    in the values where a neighbour is dark (0 beyond the frame)."""
+    from scipy.ndimage import map_coordinates
+
+    def at(values):
+        return map_coordinates(values, (rows, cols), order=1, mode="constant", cval=0.0)
+
+    lit = image > 0
+    among_lit = at(lit.astype(float)) >= 1.0 - 1e-9
+    logs = at(np.log(np.where(lit, image, 1.0)))
+    return np.where(among_lit, np.exp(logs), at(image))
+
+
+def view_cosine(slab, geometry):
+    """The cosine between the beam and each pixel's line of sight: 0 overhead, ``(ny, nx)`` with a camera."""
+    return 0.0 if slab.camera is None else sight(slab, geometry)[0]
 
 
 def slab_single(medium, geometry, *, slab, pattern=None):
     """``I_1`` of the slab in closed form, region-local (ny, nx); radiance per unit irradiance."""
-    return single_scale(medium, slab) * beam_fluence(medium, geometry, pattern=pattern)
+    fluence = beam_fluence(medium, geometry, pattern=pattern)[None]
+    return medium.sigma_s * single_unit(medium.sigma_t, medium.g, geometry, slab, fluence)[0]
 
 
 @dataclass(frozen=True, eq=False)
@@ -193,8 +278,8 @@ def _tally(sigma_t, geometry, slab, g, bounces, table, photons, seeds, batches, 
     fields = np.zeros((batches, n_fields, int(n_angles), geometry.ny, geometry.nx) if n_fields > 0 else (batches, 0, 1, 1, 1))
     wx, wy = geometry.direction
     walk_slab(seeds.generate_state(batches, dtype=np.uint64), per_batch, (ex, ey, tx, ty, geometry.entry_length), wx, wy,
-              w0, (z0, z1), float(slab.height), float(sigma_t), float(g), float(slab.index), geometry.nx, geometry.ny,
-              table, out, fields, no_record())
+              w0, (z0, z1), float(slab.height), float(sigma_t), float(g), float(slab.index), slab.seen_from, geometry.nx,
+              geometry.ny, table, out, fields, no_record())
     return out, fields, per_batch
 
 
@@ -205,8 +290,10 @@ def _coarser(medium, geometry, slab, factor):
     entry = ((ex / factor, ey / factor), ((ex + bx - ax) / factor, (ey + by - ay) / factor))
     region = (0, 0, math.ceil(geometry.nx / factor), math.ceil(geometry.ny / factor))
     sheet = None if slab.sheet is None else tuple(v / factor for v in slab.sheet)
+    camera = None if slab.camera is None else tuple(v / factor for v in slab.camera)
+    reference = None if slab.reference is None else slab.reference / factor
     return (Medium(medium.sigma_t * factor, medium.albedo, medium.g), Geometry(region, entry, geometry.direction_deg),
-            replace(slab, height=slab.height / factor, sheet=sheet))
+            replace(slab, height=slab.height / factor, sheet=sheet, camera=camera, reference=reference))
 
 
 def render_slab(medium, geometry, *, slab, bounces=6, pattern=None, photons=1_000_000, seed=0, batches=16,
