@@ -94,6 +94,7 @@ def test_a_local_cluster_gives_what_analyze_gives_alone_and_a_bad_capture_fails_
         else:
             capture = read_capture(cap)
             options = {"model": "auto", "estimator": "fit", "blur": None, "compare": False, "refractive_index": 1.0, "binning": None,
+                       "overhead": False,
                        "strict": True}
             theirs = {**result_record(analyze(capture, **options), capture), "inputs": inputs_record(capture, options)}
         assert without_timings(ours) == without_timings(theirs)

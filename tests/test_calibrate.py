@@ -108,3 +108,44 @@ def test_the_rectified_grid_reads_as_a_capture(tmp_path, seed):
     assert grid.shape == (60, 90) and image.shape == (60, 90, 1)
     # the board's squares on the grid: 10 px each; the centre of the first (dark) and second (light) squares
     assert image[5, 5, 0] < 0.3 * 65535 and image[5, 15, 0] > 0.7 * 65535
+
+
+def pinhole(centre, focal_px, shape):
+    """Board mm -> raw px of a pinhole at ``centre`` (mm: on the board's axes, and its height above it) looking at the
+    board's middle, the raw x axis along the board's, principal point at the image's centre."""
+    h, w = shape
+    c = np.array([centre[0], centre[1], -centre[2]])  # the board's frame: z = x cross y, away from the camera
+    forward = np.array([COLS * SQUARE / 2, ROWS * SQUARE / 2, 0.0]) - c
+    forward /= np.linalg.norm(forward)
+    right = np.array([1.0, 0.0, 0.0]) - forward[0] * forward
+    right /= np.linalg.norm(right)
+    turn = np.stack([right, np.cross(forward, right), forward])
+    lens = np.array([[focal_px, 0.0, w / 2], [0.0, focal_px, h / 2], [0.0, 0.0, 1.0]])
+    matrix = lens @ np.column_stack([turn[:, 0], turn[:, 1], -turn @ c])
+    return matrix / matrix[2, 2]
+
+
+@pytest.mark.parametrize("focal", [True, False], ids=["focal-given", "focal-fitted"])
+def test_the_pinhole_fit_finds_the_cameras_centre(tmp_path, capsys, focal):
+    # a camera 120 mm from the board's middle, tilted 20 deg toward -y; the grid's origin is the board's corner
+    centre = (22.5, 15.0 - 120 * np.sin(np.radians(20)), 120 * np.cos(np.radians(20)))
+    iio.imwrite(tmp_path / "board.png", board_image(pinhole(centre, 500.0, (240, 320))))
+    out = tmp_path / "rig.toml"
+    assert main(["calibrate", str(tmp_path / "board.png"), "--board", f"{COLS}x{ROWS}", "--square-mm", "5",
+                 "--pixel-size", "0.5", "--out", str(out), *(["--focal-px", "500"] if focal else [])]) == 0
+    found = np.array(tomllib.loads(out.read_text())["camera"]["rectify"]["camera_mm"])
+    # from the board's middle: the direction within 1.5 deg, the distance within 3 % with the focal length given (the
+    # corners' 0.3 px put it 0.9 deg and 0.4 % off; the true corners, 0.01 deg), 25 % fitted
+    offset = found - (22.5, 15.0, 0.0)
+    angle = np.degrees(np.arccos(offset @ (np.array(centre) - (22.5, 15.0, 0.0)) / 120.0 / np.linalg.norm(offset)))
+    assert angle < 1.5 and abs(np.linalg.norm(offset) / 120 - 1) < (0.03 if focal else 0.25), (angle, offset)
+    assert "camera's centre (camera_mm)" in capsys.readouterr().out
+
+
+def test_a_board_square_to_the_camera_gives_no_pose_without_the_focal_length(tmp_path, capsys):
+    iio.imwrite(tmp_path / "board.png", board_image(pinhole((22.5, 15.0, 120.0), 500.0, (240, 320))))
+    out = tmp_path / "rig.toml"
+    assert main(["calibrate", str(tmp_path / "board.png"), "--board", f"{COLS}x{ROWS}", "--square-mm", "5",
+                 "--pixel-size", "0.5", "--out", str(out)]) == 0
+    assert "camera_mm" not in tomllib.loads(out.read_text())["camera"]["rectify"]
+    assert "pose not found" in capsys.readouterr().out

@@ -155,6 +155,8 @@ def test_a_rectified_capture_separates_as_the_straight_one(tmp_path, clean):
     ({"rectify": {"matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "size": [24, 0]}}, {}, "camera.rectify.size", "positive"),
     ({"rectify": {"matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "size": [24, 18], "order": 1}}, {},
      "camera.rectify.order", "unknown key"),
+    ({"rectify": {"matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "size": [24, 18], "camera_mm": [5, 5, -100]}}, {},
+     "camera.rectify.camera_mm", "above the board > 0"),
 ])
 def test_corrections_refused_with_the_key(tmp_path, clean, camera, extra, key, message):
     cap, images = clean

@@ -53,21 +53,23 @@ def test_a_cameras_first_order_matches_the_closed_form(index, tilt):
     # A pinhole 200 px from the sheet's middle, over the tank's centre or tilted 30 deg toward the beam's travel:
     # the Monte Carlo's next events toward it (each tallied where it is seen, weighted to the radiance of the line
     # of sight) against the closed form's quadrature along each pixel's line. The camera changes the sum by 6-78 %
-    # (the beam's angle to the lines, their length, the surface's transmittance); measured within 0.2 % of it, and
-    # column by column (the parallax of the sheet's heights, +-0.6 px at 30 deg) within 2 %, the noise's size. Made
-    # wrong on purpose: without the Jacobian the refracting case sat 1.5 % low, the values bilinear instead of their
-    # logarithm 0.55 % low at 30 deg.
+    # (the beam's angle to the lines, their length, the surface's transmittance); measured within 0.3 % of it, and
+    # column by column (the parallax of the sheet's heights, +-0.6 px at 30 deg) within 2 %, the noise's size, the
+    # wall's column too (lines that cross the wall below the reference plane). Made wrong on purpose: without the
+    # Jacobian the refracting case sat 1.5 % low, the values bilinear instead of their logarithm 0.55 % low at
+    # 30 deg; a line's point beyond the frame's last pixel centre read as dark (SciPy's "constant" mode, not
+    # "grid-constant") took 40 % off the wall's column.
     geo = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), 0.0)
     a = np.radians(tilt)
     slab = Slab(8.0, (3.0, 5.0), index, camera=(40.0 + 200.0 * np.sin(a), 30.0, 4.0 + 200.0 * np.cos(a)))
     b = render_slab(Medium(0.25, 1.0, 0.3), geo, slab=slab, bounces=1, photons=2_000_000, seed=3, exact_first=False)
     exact = slab_single(Medium(0.25, 1.0, 0.3), geo, slab=slab) / 0.25
     overhead = slab_single(Medium(0.25, 1.0, 0.3), geo, slab=replace(slab, camera=None)) / 0.25
-    band = geo.beam_mask() & (np.arange(80)[None, :] >= 2) & (np.arange(80)[None, :] < 20)
+    band = geo.beam_mask() & (np.arange(80)[None, :] < 20)
     noise = np.sqrt((b.unit_stderr[0][band] ** 2).sum()) / exact[band].sum()
     assert abs(exact[band].sum() / overhead[band].sum() - 1.0) > 0.05
-    assert b.unit_images[0][band].sum() / exact[band].sum() == pytest.approx(1.0, abs=max(1e-3, 4 * noise))
-    columns = [np.where(band, image, 0.0).sum(axis=0)[2:20] for image in (b.unit_images[0], exact)]
+    assert b.unit_images[0][band].sum() / exact[band].sum() == pytest.approx(1.0, abs=max(3e-3, 4 * noise))
+    columns = [np.where(band, image, 0.0).sum(axis=0)[:20] for image in (b.unit_images[0], exact)]
     np.testing.assert_allclose(columns[0], columns[1], rtol=0.03)
 
 
@@ -330,3 +332,42 @@ def test_slab_analysis_writes_light_fields_and_the_viewer(slab_analysis):
     import imageio.v3 as iio
     assert min(iio.imread(an / "figures" / "lightfields.png").shape[:2]) > 300
     assert "plane model" in (an / "report.html").read_text()
+
+
+def test_the_camera_seen_from_the_capture_on_its_grid_binned_or_not():
+    from pathlib import Path
+
+    from scatterscope.analysis import capture_slab
+    from scatterscope.capture import Capture
+    from scatterscope.capture._corrections import Rectify
+
+    # camera_mm is on the medium grid's axes (mm from its origin) and above the board (the sheet's middle, 2 mm)
+    rectify = Rectify(((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), (90, 70), (20.0, 15.0, 150.0))
+    cap = Capture(Path("."), Geometry((4, 2, 84, 62), ((4.0, 12.0), (4.0, 52.0)), 0.0), 0.5, height_mm=4.0,
+                  sheet_mm=(1.5, 2.5), rectify=rectify, shape=(70, 90))
+    assert capture_slab(cap).camera == pytest.approx((40.0 - 4.0, 30.0 - 2.0, 4.0 + 300.0))
+    factor, ox, oy = cap.binned(2).binning
+    assert capture_slab(cap.binned(2)).camera == pytest.approx(((40.0 - ox) / 2, (30.0 - oy) / 2, 2.0 + 150.0))
+    assert capture_slab(cap, overhead=True).camera is None
+
+
+def test_a_tilted_cameras_capture_is_fitted_with_its_pose():
+    # The wiring of the pose: a capture modelled through a camera 150 px away, tilted 15 deg toward the beam's
+    # travel, fitted on its own paths with the camera recovers the medium exactly; viewed straight down instead, the
+    # forward lean of the lines toward the camera reads as a faster decay and a stronger forward scattering.
+    from scatterscope import Pattern
+    from scatterscope.fit import Estimate, SlabCaptureModel, fit_corrected
+    geo = Geometry((0, 0, 40, 30), ((0.0, 5.0), (0.0, 25.0)), 0.0)
+    patterns = [Pattern(4.0, float(k)) for k in range(8)]
+    a = math.radians(15.0)
+    tilted = Slab(8.0, (3.0, 5.0), camera=(20.0 + 150 * math.sin(a), 15.0, 4.0 + 150 * math.cos(a)))
+    start = Estimate(0.246, 0.17, 0.315, 1.0, 0.0, 10)
+    model = SlabCaptureModel(geo, patterns, "fit", 10, tilted, photons=100_000)
+    single, multiple = model.separated(0.25, 0.2, 0.3)  # anchored at the truth, and fitted on the same paths
+    found = {"pose": fit_corrected(single, multiple, model, start, search=model, fit_blur=False)}
+    straight = SlabCaptureModel(geo, patterns, "fit", 10, replace(tilted, camera=None), photons=100_000)
+    found["overhead"] = fit_corrected(single, multiple, straight, start, search=straight, fit_blur=False)
+    est = found["pose"]
+    assert est.sigma_t == pytest.approx(0.25, rel=1e-4) and est.albedo == pytest.approx(0.8, abs=1e-4)
+    assert est.g == pytest.approx(0.3, abs=1e-4)
+    assert abs(found["overhead"].sigma_t / 0.25 - 1) > 0.005

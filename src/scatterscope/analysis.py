@@ -304,14 +304,22 @@ def _candidates(forward, estimate, g_grid, count=5):
             np.stack([p[1] for p in parts]).astype(np.float32))
 
 
-def capture_slab(capture, index=1.0):
+def capture_slab(capture, index=1.0, overhead=False):
     """The capture's tank as a ``Slab`` in pixels (surface of refractive ``index``), or ``None`` without
-    ``medium.height_mm`` and a pixel size."""
+    ``medium.height_mm`` and a pixel size; seen from the camera's centre where ``camera.rectify`` gives it (the board
+    at the sheet's middle, the rectified plane), unless ``overhead``."""
     if capture.height_mm is None or capture.pixel_size_mm is None:
         return None
     px = capture.pixel_size_mm
-    return Slab(capture.height_mm / px, None if capture.sheet_mm is None else tuple(v / px for v in capture.sheet_mm),
+    slab = Slab(capture.height_mm / px, None if capture.sheet_mm is None else tuple(v / px for v in capture.sheet_mm),
                 float(index))
+    centre = None if capture.rectify is None else capture.rectify.camera_mm
+    if centre is None or overhead:
+        return slab
+    factor, ox, oy = capture.binning or (1, *capture.geometry.region[:2])  # the region's origin on the medium grid
+    x, y, above = centre
+    camera = ((x / px * factor - ox) / factor, (y / px * factor - oy) / factor, sum(slab.band) / 2 + above / px)
+    return replace(slab, camera=camera)
 
 
 ANALYSIS_PIXELS = 6400  # the fit's cost grows faster than its pixels: a larger region is binned to this many or fewer
@@ -357,7 +365,7 @@ def options_with_defaults(given):
 
 
 def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, progress=None, compare=False,
-            refractive_index=1.0, binning=None):
+            refractive_index=1.0, binning=None, overhead=False):
     """Analyse every channel of ``capture`` (paper Sec. 5, with the separation modelled).
 
     Parameters
@@ -389,13 +397,18 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
         choice, 1 for a region of ``ANALYSIS_PIXELS`` or fewer. The result is
         on the binned grid (``Result.capture``); its coefficients stay in the
         capture's unit.
+    overhead : bool
+        With the slab model, view every pixel straight down even where
+        ``camera.rectify.camera_mm`` gives the camera's centre (by default
+        each pixel is seen along its line toward it: ``capture_slab``).
 
     Returns
     -------
     Result
     """
     options = options_with_defaults({"model": model, "estimator": estimator, "blur": blur, "strict": strict,
-                                     "compare": compare, "refractive_index": refractive_index, "binning": binning})
+                                     "compare": compare, "refractive_index": refractive_index, "binning": binning,
+                                     "overhead": overhead})
     if binning is not None and (isinstance(binning, bool) or not isinstance(binning, int) or binning < 1):
         raise ValueError(f"binning must be a whole number of pixels, 1 or more, got {binning!r}")
     if not isinstance(capture, Capture):
@@ -411,7 +424,7 @@ def analyze(capture, *, model="auto", estimator="fit", blur=None, strict=True, p
     check("analysis_pixels", capture.geometry.nx * capture.geometry.ny,
           f"{capture.folder}: the region's pixels after binning by {factor} (--binning)")
     progress = progress or (lambda fraction, message: None)
-    slab = capture_slab(capture, refractive_index)
+    slab = capture_slab(capture, refractive_index, overhead)
     if model == "auto":
         model = "plane" if slab is None else "slab"
     if model == "slab" and slab is None:

@@ -9,6 +9,17 @@ their places on a grid of ``pixel_mm`` pixels covering the board's outline
 ``(x, y)`` covering ``[x, x + 1) x [y, y + 1)`` (OpenCV's corners are shifted
 by half a pixel to it). The result is ``capture.toml``'s ``[camera.rectify]``,
 and the board's outline on the grid, the tank's walls, its ``medium.region``.
+
+The camera's pose comes from a pinhole fit of the same corners (OpenCV's
+``calibrateCamera`` on the one view: the focal length and the pose, the
+principal point at the image's centre, square pixels, no distortion):
+its centre on the grid's axes, ``camera_mm`` (mm from the grid's origin,
+and its height above the board). A board square to the camera does not
+fix the focal length against the distance, and a board tilted 10 degrees
+fixes it to about 12 % (the distance with it; the direction to about a
+degree): the pose is left out where the focal length's sd passes 25 % or
+the tilt is under 5 degrees, and is found from the pose alone with the
+lens' focal length (``focal_px``).
 """
 
 from __future__ import annotations
@@ -18,9 +29,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Calibration", "CalibrationError", "find_rectification", "MAX_RMS_PX"]
+__all__ = ["Calibration", "CalibrationError", "find_rectification", "camera_centre", "MAX_RMS_PX"]
 
 MAX_RMS_PX = 0.5  # RMS, raw px: 3 to 5 times the detector's own error on a clean board; beyond it, lens distortion or a board not flat
+MAX_FOCAL_SPREAD = 0.25  # the pinhole fit's sd of the focal length over it, above which the pose is not given
+MIN_TILT_DEG = 5.0  # the fitted optical axis' tilt from the board's normal below which the focal length is not fitted
 
 
 class CalibrationError(ValueError):
@@ -39,13 +52,16 @@ class Calibration:
     rms_px: float
     worst_px: float
     region: tuple[int, int, int, int]
+    camera_mm: tuple | None = None  # the camera's centre: mm on the grid's axes, and above the board; None: not found
+    focal_spread: float = math.inf  # the pinhole fit's sd of the focal length over it
 
     def table(self):
-        """``[camera]`` with its pixel size and the ``[camera.rectify]`` table, and ``[medium]`` with the region,
-        for ``capture.toml``."""
-        return {"camera": {"pixel_size_mm": self.pixel_mm,
-                           "rectify": {"matrix": self.matrix.tolist(), "size": list(self.size)}},
-                "medium": {"region": list(self.region)}}
+        """``[camera]`` with its pixel size and the ``[camera.rectify]`` table (the camera's centre when the pinhole
+        fit found it), and ``[medium]`` with the region, for ``capture.toml``."""
+        rectify = {"matrix": self.matrix.tolist(), "size": list(self.size)}
+        if self.camera_mm is not None:
+            rectify["camera_mm"] = [round(v, 4) for v in self.camera_mm]
+        return {"camera": {"pixel_size_mm": self.pixel_mm, "rectify": rectify}, "medium": {"region": list(self.region)}}
 
 
 def _eight_bit(image):
@@ -75,7 +91,7 @@ def _other_board(grey, board):
     return None
 
 
-def find_rectification(image, board, square_mm, pixel_mm, margin_mm=0.0):
+def find_rectification(image, board, square_mm, pixel_mm, margin_mm=0.0, focal_px=None):
     """The ``Calibration`` of a checkerboard image.
 
     Parameters
@@ -86,6 +102,8 @@ def find_rectification(image, board, square_mm, pixel_mm, margin_mm=0.0):
         Squares across and down, as a person counts them (at least 3 x 3).
     square_mm, pixel_mm, margin_mm : float
         Side of a square, side of a grid pixel, and the margin around the board, mm.
+    focal_px : float, optional
+        The lens' focal length in raw pixels, if known; the pinhole fit finds it otherwise (``camera_centre``).
 
     Raises
     ------
@@ -120,4 +138,44 @@ def find_rectification(image, board, square_mm, pixel_mm, margin_mm=0.0):
     start = math.ceil(margin_mm / pixel_mm - 1e-9)  # whole pixels inside the outline
     region = (start, start, math.floor((margin_mm + board[0] * square_mm) / pixel_mm + 1e-9),
               math.floor((margin_mm + board[1] * square_mm) / pixel_mm + 1e-9))
-    return Calibration(matrix, size, float(pixel_mm), raw, rms, worst, region)
+    centre, spread = camera_centre(raw, grid * pixel_mm, image.shape[:2], focal_px)
+    return Calibration(matrix, size, float(pixel_mm), raw, rms, worst, region, centre if spread <= MAX_FOCAL_SPREAD else None,
+                       spread)
+
+
+def camera_centre(raw, board_mm, shape, focal_px=None):
+    """The pinhole's centre from board points ``board_mm`` ``(n, 2)`` (mm, on the grid's axes, the board's plane)
+    seen at ``raw`` ``(n, 2)`` (continuous raw px) in an image of ``shape`` (rows, cols): ``((x, y, height), the
+    focal length's sd over it)``, the height above the board on the side it faces the camera, mm; ``(None, inf)``
+    where the fit finds none. With ``focal_px`` (the lens' focal length in raw pixels) the pose alone is fitted
+    (``solvePnP``, sd 0); without, the focal length with it (``calibrateCameraExtended``), which a board square to
+    the camera leaves free (the fit then shrinks it toward 0 or runs it off: below a quarter of the image's size, or
+    the optical axis within ``MIN_TILT_DEG`` of the board's normal, it is refused)."""
+    import cv2
+
+    rows, cols = shape
+    size = max(rows, cols)
+    points = np.hstack([board_mm, np.zeros((len(board_mm), 1))]).astype(np.float32)
+    seen = (raw - 0.5).astype(np.float32)  # OpenCV's pixel centres are whole numbers
+    lens = np.array([[focal_px or size, 0.0, cols / 2], [0.0, focal_px or size, rows / 2], [0.0, 0.0, 1.0]])
+    try:
+        if focal_px:
+            _, rvec, tvec = cv2.solvePnP(points, seen, lens, None)
+            spread = 0.0
+        else:
+            flags = (cv2.CALIB_USE_INTRINSIC_GUESS | cv2.CALIB_FIX_PRINCIPAL_POINT | cv2.CALIB_FIX_ASPECT_RATIO
+                     | cv2.CALIB_ZERO_TANGENT_DIST | cv2.CALIB_FIX_K1 | cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3)
+            _, lens, _, rvecs, tvecs, sd, _, _ = cv2.calibrateCameraExtended([points], [seen], (cols, rows), lens, None,
+                                                                              flags=flags)
+            rvec, tvec = rvecs[0], tvecs[0]
+            spread = float(max(sd.ravel()[:2]) / lens[0, 0]) if lens[0, 0] >= size / 4 else math.inf
+    except cv2.error:
+        return None, math.inf
+    turn = cv2.Rodrigues(rvec)[0]
+    if not focal_px and math.degrees(math.acos(min(abs(turn[2, 2]), 1.0))) < MIN_TILT_DEG:
+        spread = math.inf  # the sd of a fit that cannot tell the focal length is no guide there (1e-5 seen)
+    centre = -turn.T @ np.asarray(tvec).ravel()  # in the board's frame: x, y on the grid's axes, z = x cross y
+    height = -centre[2]  # the grid's y runs down the image: x cross y points away from the camera looking down
+    if not (height > 0 and np.isfinite(centre).all() and np.isfinite(spread)):
+        return None, math.inf
+    return (float(centre[0]), float(centre[1]), float(height)), spread

@@ -85,9 +85,19 @@ def result_record(result, capture):
             "estimator": result.estimator, "pixel_size_mm": capture.pixel_size_mm, "interval_method": INTERVAL_METHOD,
             "geometry": {"region": list(geo.region), "entry": [list(p) for p in geo.entry],
                          "direction_deg": geo.direction_deg, "shape": list(geo.shape)},
-            "grid": grid_record(capture),
+            "grid": grid_record(capture), "camera": camera_record(result, capture),
             "channels": channels, "presets": presets_record(channels, result.unit),
             "seconds": {k: round(v, 3) for k, v in result.seconds.items()}}
+
+
+def camera_record(result, capture):
+    """``result.json``'s ``camera``: its centre from ``camera.rectify.camera_mm`` (mm from the medium grid's origin,
+    and above the board; ``None`` where the capture gives none) and whether the model saw each pixel along its line
+    toward it (the slab model, unless ``overhead``) or straight down."""
+    centre = None if capture.rectify is None else capture.rectify.camera_mm
+    seen = result.model == "slab" and centre is not None and not result.options.get("overhead", False)
+    return {"centre_mm": None if centre is None else list(centre),
+            "model_views": "along each pixel's line toward the centre" if seen else "straight down"}
 
 
 def grid_record(capture):

@@ -102,10 +102,16 @@ class Rectify:
 
     matrix: tuple
     size: tuple  # (width, height), pixels
+    camera_mm: tuple | None = None  # the camera's centre: mm from the grid's origin on its axes, and above the board
 
     @property
     def shape(self):
         return (self.size[1], self.size[0])
+
+    def table(self):
+        """``capture.toml``'s ``[camera.rectify]``."""
+        table = {"matrix": [list(r) for r in self.matrix], "size": list(self.size)}
+        return table if self.camera_mm is None else {**table, "camera_mm": list(self.camera_mm)}
 
     def depth(self):
         """The homogeneous coordinate of the raw point behind each grid corner (all > 0: in front of the camera)."""

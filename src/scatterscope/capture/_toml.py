@@ -100,7 +100,7 @@ def _check_keys(r, data):
     rectify = data.get("camera", {}).get("rectify") if isinstance(data.get("camera"), dict) else None
     if isinstance(rectify, dict):
         for key in rectify:
-            if key not in ("matrix", "size"):
+            if key not in ("matrix", "size", "camera_mm"):
                 r.fail(f"camera.rectify.{key}", "unknown key")
     if data.get("format") != FORMAT:
         r.fail("format", f"must be {FORMAT!r}, got {data.get('format')!r}")
@@ -237,7 +237,12 @@ def _rectify(r, camera):
     m = np.array(matrix, float)
     if abs(np.linalg.det(m)) <= 1e-12 * np.abs(m).max() ** 3:
         r.fail("camera.rectify.matrix", "is singular: it maps the image onto a line or a point")
-    rectify = Rectify(tuple(map(tuple, matrix)), tuple(size))
+    camera = table.get("camera_mm")
+    if camera is not None and not (isinstance(camera, list) and len(camera) == 3 and all(_number(v) for v in camera)
+                                   and camera[2] > 0):
+        r.fail("camera.rectify.camera_mm", "must be three numbers [x, y, height], mm, the height above the board > 0, "
+                                           f"got {camera!r}")
+    rectify = Rectify(tuple(map(tuple, matrix)), tuple(size), None if camera is None else tuple(map(float, camera)))
     if not (rectify.depth() > 0).all():
         r.fail("camera.rectify.matrix", f"maps part of the {size[0]} x {size[1]} grid behind the camera")
     return rectify

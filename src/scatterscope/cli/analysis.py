@@ -43,6 +43,9 @@ def add_analysis_options(a):
     index_arg(a)
     a.add_argument("--compare", action=argparse.BooleanOptionalAction, default=False,
                    help="with the slab model, fit the paper's plane model beside it too (default: not; it costs 1-4 s)")
+    a.add_argument("--overhead", action="store_true",
+                   help="with the slab model, view every pixel straight down even where camera.rectify.camera_mm gives "
+                        "the camera's centre (default: each pixel seen along its line toward it)")
     a.add_argument("--binning", type=count("binning"), metavar="N",
                    help=f"average N x N pixel blocks before the analysis (default: a region over "
                         f"{ANALYSIS_PIXELS} px is binned to that many or fewer; 1: never)")
@@ -82,7 +85,7 @@ class _Progress:
 def analysis_options(args):
     """The options of ``analysis.analyze`` that the command line sets (``analyze``, ``batch``)."""
     return {"model": args.model, "estimator": args.estimator, "blur": args.blur, "compare": args.compare,
-            "refractive_index": args.refractive_index, "binning": args.binning}
+            "refractive_index": args.refractive_index, "binning": args.binning, "overhead": args.overhead}
 
 
 def run_analyze(args):

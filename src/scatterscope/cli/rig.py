@@ -35,6 +35,8 @@ def add_parsers(sub):
     c.add_argument("--square-mm", type=number, required=True, help="side of one square, mm")
     c.add_argument("--pixel-size", type=number, required=True, help="side of one pixel of the medium grid, mm")
     c.add_argument("--margin-mm", type=number, default=0.0, help="grid beyond the board's outline on every side, mm (default 0)")
+    c.add_argument("--focal-px", type=number, help="the lens' focal length in raw pixels (focal length over the "
+                   "pixel pitch), for the camera's pose; fitted from the board when not given")
     c.add_argument("--out", type=Path, required=True, help="the TOML file to write (a preview PNG goes beside it)")
     c.add_argument("--force", action="store_true", help="replace files calibrate wrote")
     _add_init_parser(sub)
@@ -55,7 +57,7 @@ def _preview(image, cal):
 
 
 def run_calibrate(args):
-    for name in ("square_mm", "pixel_size"):
+    for name in ("square_mm", "pixel_size") + (("focal_px",) if args.focal_px is not None else ()):
         if not getattr(args, name) > 0:
             raise UsageError(f"calibrate: --{name.replace('_', '-')} must be > 0 mm, got {getattr(args, name):g}")
     if args.margin_mm < 0:
@@ -68,7 +70,7 @@ def run_calibrate(args):
         raise UsageError(f"calibrate: {figure}: the preview's name is taken; choose another --out")
     image = decode(args.image, "the checkerboard image")
     try:
-        cal = find_rectification(image, args.board, args.square_mm, args.pixel_size, args.margin_mm)
+        cal = find_rectification(image, args.board, args.square_mm, args.pixel_size, args.margin_mm, args.focal_px)
     except CalibrationError as exc:
         raise UsageError(f"calibrate: {args.image}: {exc}") from None
     comment = [f"{SIGNATURE}: {args.image.name}, a {args.board[0]}x{args.board[1]} board of {args.square_mm:g} mm squares",
@@ -78,6 +80,13 @@ def run_calibrate(args):
     write_file(args.out, toml_text(cal.table(), comment))
     write_png(figure, _preview(image, cal))
     print(f"found {len(cal.corners)} inner corners; reprojection error {cal.rms_px:.3f} px RMS, worst {cal.worst_px:.3f} px")
+    if cal.camera_mm is not None:
+        fitted = f"the focal length fitted to {100 * cal.focal_spread:.0f} %" if args.focal_px is None else "--focal-px given"
+        print("camera's centre (camera_mm) {:.1f}, {:.1f} mm on the grid, {:.1f} mm above the board ({})".format(
+            *cal.camera_mm, fitted))
+    else:
+        print(f"camera's pose not found: the board fixes the focal length to {100 * cal.focal_spread:.0f} % only (the "
+              "model views every pixel straight down); give --focal-px for it")
     print(f"grid {cal.size[0]} x {cal.size[1]} px of {cal.pixel_mm:g} mm, the board's outline (medium.region) {list(cal.region)}; "
           f"wrote {args.out} and the preview {figure}")
 

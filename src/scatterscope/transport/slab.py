@@ -179,7 +179,7 @@ def _between(image, rows, cols):
     from scipy.ndimage import map_coordinates
 
     def at(values):
-        return map_coordinates(values, (rows, cols), order=1, mode="constant", cval=0.0)
+        return map_coordinates(values, (rows, cols), order=1, mode="grid-constant", cval=0.0)
 
     lit = image > 0
     among_lit = at(lit.astype(float)) >= 1.0 - 1e-9
