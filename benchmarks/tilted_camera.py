@@ -6,12 +6,12 @@ through a slit of black plates, as ``bench_peer.py`` builds it) seen by a
 pinhole camera ``--distance`` mm from the tank's centre, tilted ``--tilt``
 degrees about the x axis (toward -y), and a checkerboard of 8 x 6 squares
 of 5 mm lying at the sheet's height in the empty tank, rendered by the same
-camera. The raw images go through ``scatterscope calibrate`` (the board),
-``init --rectify`` and ``analyze``, as a user's would; the estimates are
-compared with the truth. The slab model views every pixel straight down, so
-what is left is what the tilt does to the estimates without the camera's
-pose in the model (issue 18). Mitsuba is a benchmark extra (``bench_mitsuba.py``
-says which libLLVM).
+camera. The raw images go through ``scatterscope calibrate`` (the board,
+with the lens' focal length in raw pixels, so that it gives the camera's
+centre), ``init --rectify`` and ``analyze``, as a user's would, once with
+the camera's pose in the slab model and once viewing every pixel straight
+down (``--overhead``); the estimates are compared with the truth (issue 18).
+Mitsuba is a benchmark extra (``bench_mitsuba.py`` says which libLLVM).
 
     python benchmarks/tilted_camera.py [--tilt 10] [--spp 1024] [--size 200x150] [--out DIR]
 """
@@ -123,20 +123,26 @@ def main(argv=None):
             name = "full.tiff" if pattern is None else f"stripe_{k - 1:02d}.tiff"
             tifffile.imwrite(folder / name, render(mi, tank(mi, sensor, pattern), args.spp, 100 + k))
         rendered = time.perf_counter() - start
+        focal = [] if args.orthographic else ["--focal-px", size[0] / 2 * args.distance / (0.62 * TANK[0])]
         print(cli("calibrate", folder / "board.tiff", "--board", f"{BOARD[0]}x{BOARD[1]}", "--square-mm", 5,
-                  "--pixel-size", PIXEL, "--out", folder / "rectify.toml"))
+                  "--pixel-size", PIXEL, *focal, "--out", folder / "rectify.toml"))
         print(cli("init", folder, "--images", "stripe_*.tiff", "--full", "full.tiff", "--rectify", folder / "rectify.toml",
                   "--height", TANK[2], "--sheet", f"{SHEET[0]},{SHEET[1]}"))
-        result = folder.parent / f"{folder.name}-analysis"
-        cli("analyze", folder, "--no-report", "--out", result)
-        channel = json.loads((result / "result.json").read_text())["channels"][0]
+        channels = {}
+        for views in (["--overhead"], []) if focal else (["--overhead"],):
+            result = folder.parent / f"{folder.name}-analysis{''.join(views)}"
+            cli("analyze", folder, "--no-report", "--out", result, *views)
+            record = json.loads((result / "result.json").read_text())
+            channels[record["camera"]["model_views"]] = record["channels"][0]
     lens = "orthographic" if args.orthographic else f"pinhole {args.distance:g} mm away"
     print(f"tilt {args.tilt:g} deg, {lens}, {size[0]} x {size[1]} raw px, {args.spp} spp "
           f"({rendered:.0f} s to render); truth {MEDIUM}")
-    for name in ("sigma_t", "albedo", "g"):
-        lo, hi = channel["intervals_95"][name]
-        held = "holds" if lo <= MEDIUM[name] <= hi else "MISSES"
-        print(f"  {name:8s} {channel[name]:.4f} [{lo:.4f}, {hi:.4f}]  truth {MEDIUM[name]:.4f}: the interval {held} it")
+    for views, channel in channels.items():
+        print(f" the model viewing every pixel {views}:")
+        for name in ("sigma_t", "albedo", "g"):
+            lo, hi = channel["intervals_95"][name]
+            held = "holds" if lo <= MEDIUM[name] <= hi else "MISSES"
+            print(f"  {name:8s} {channel[name]:.4f} [{lo:.4f}, {hi:.4f}]  truth {MEDIUM[name]:.4f}: the interval {held} it")
 
 
 if __name__ == "__main__":

@@ -24,10 +24,11 @@ shifted (parallax).
 - ``I_1`` in closed form (``slab_single``): ``sigma_s p(pi/2)
   * integral over the pixel of exp(-sigma_t d) dA * integral over the sheet
   of exp(-sigma_t (H - z)) dz``, with ``p`` the 3-D HG; with a camera,
-  ``sigma_s p(cos theta) T`` times the integral over the sheet along each
-  pixel's line of sight of ``exp(-sigma_t l(z))`` and the beam's fluence
-  where the line crosses height ``z`` (Gauss-Legendre in ``z``, the fluence
-  interpolated bilinearly), ``theta`` between the beam and the line;
+  ``sigma_s p(cos theta) T / cos theta_z`` times the integral over the
+  sheet's heights along each pixel's line of sight of ``exp(-sigma_t l(z))``
+  and the beam's fluence where the line crosses height ``z`` (Gauss-Legendre
+  in ``z``, the fluence bilinear in its logarithm), ``theta`` between the
+  beam and the line, ``theta_z`` between the line and ``+z``;
 - ``I_k`` by Monte Carlo (``render_slab``): photons start on the lit rays
   at heights uniform in the sheet; every flight is a forced collision
   (the weight takes the probability of colliding before the walls), and at
@@ -100,7 +101,8 @@ class Slab:
             raise ValueError(f"sheet {self.sheet!r} must satisfy 0 <= z0 < z1 <= height = {self.height:g}")
         if self.camera is not None and not (len(self.camera) == 3 and all(map(math.isfinite, self.camera))
                                             and self.camera[2] > self.height):
-            raise ValueError(f"camera {self.camera!r} must be three finite numbers, px, its height above the surface's")
+            raise ValueError(f"camera {self.camera!r} must be three finite numbers (px), the last, its height, above the "
+                             f"surface's ({self.height:g})")
 
     @property
     def seen_from(self):
