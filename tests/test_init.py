@@ -34,9 +34,9 @@ def test_init_finds_the_entry_direction_and_stripes_of_a_simulated_capture(tmp_p
     stem = "sine" if "sine" in extra else "stripe"
     assert main(["init", str(folder), "--images", f"{stem}_*.tiff", "--full", "full.tiff", "--pixel-size", "0.5"]) == 0
     found = tomllib.loads((folder / "capture.toml").read_text())
-    # the targets: entry within 0.3 px, direction within 0.3 deg (found 0.00, 0.11, 0.08, 0.16, 0.13 at 0, 20,
-    # 30, -15, 100; the fundamental's slope, pulled by multiple scattering's lagging stripes, gave 0.41 at 20 and 0.34
-    # at 30), width within 2 %
+    # the targets: entry within 0.3 px, direction within 0.3 deg (found 0.05, 0.18, 0.01, 0.16, 0.13 at 0, 20,
+    # 30, -15, 100; the fundamental's slope alone, pulled by multiple scattering's lagging stripes, gave 0.41 at 20 and
+    # 0.34 at 30), width within 2 %
     np.testing.assert_allclose(found["light"]["entry"], truth["light"]["entry"], atol=0.3)
     assert found["light"]["direction_deg"] == pytest.approx(direction, abs=0.3)
     assert found["patterns"]["width_px"] == pytest.approx(truth["patterns"]["width_px"], rel=0.02)
@@ -158,7 +158,9 @@ def test_an_oblique_camera_calibrated_and_initialised_gives_the_straight_capture
     found = tomllib.loads((lab / "capture.toml").read_text())
     assert found["medium"]["region"] == [shift, shift, 32 + shift, 24 + shift]
     np.testing.assert_allclose(found["light"]["entry"], np.array(truth["light"]["entry"]) + shift, atol=0.5)
-    assert found["light"]["direction_deg"] == pytest.approx(0.0, abs=0.5)
+    # the 0.3 deg: found 0.13, 0.05, 0.08 for the noise of seeds 5-7 (the true direction on the rectified grid
+    # 0.02); by the third harmonic alone, which the resampling's blur leaves weak on so small a grid, 0.36, -0.72, 0.09
+    assert found["light"]["direction_deg"] == pytest.approx(0.0, abs=0.3)
     assert found["patterns"]["width_px"] == pytest.approx(4.0, rel=0.02)
     for folder, out in ((straight, tmp_path / "a1"), (lab, tmp_path / "a2")):
         assert main(["analyze", str(folder), "--no-report", "--out", str(out)]) == 0

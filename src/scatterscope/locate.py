@@ -9,8 +9,9 @@ sum):
   (the structure tensor, summed over the lit pixels) is across the beam; of
   the two senses along it, the one in which the full image decays; then
   refined to the slope along which the beam's pixels, traced back to the
-  wall, agree best with one sinusoid per image (sharp stripes by their
-  third harmonic, which multiple scattering's lagging stripes hardly have);
+  wall, agree best with one sinusoid per image (for sharp stripes also by
+  their third harmonic, which multiple scattering's lagging stripes hardly
+  have, the two weighted by their errors: ``_combined``);
 - **entry**: the wall the light comes through is the grid's side facing
   against the direction (as ``simulate`` lays it out); along each row of
   pixels across the beam the light starts where the full image rises from
@@ -39,6 +40,7 @@ MIN_CONTRAST = 0.1  # stripes with less contrast at the entry are not resolved
 LENGTH = 30  # px of the beam from the wall over which the rays' slope is fitted
 REACH = 0.05  # the rays' slope is fitted where the images' swing is above this fraction of its top
 SHARPEST = 2.5  # px: the shortest third harmonic's period the slope is aligned by (2 px is the pixels' Nyquist limit)
+LAG = 0.02  # the fundamental's pull toward the wall's normal by multiple scattering, of the angle (1.8 % measured)
 CLEAR = 2.0  # px of the lit span's ends left out of the stripes' fit: a blur there cuts the stripes unevenly
 THIRD = 0.07  # third over first harmonic above which the patterns are stripes (0.15 for 4-px stripes blurred 0.5 px)
 
@@ -211,6 +213,18 @@ def _slope(images, reach, x0, slope, period, harmonic):
     return math.tan(math.radians(fine[j])), (math.sqrt(2 * variance / curvature) if curvature > 0 else float("inf"))
 
 
+def _combined(fundamental, third):
+    """The rays' slope and its sd (deg) from the fundamental's ``(slope, sd)`` and the third harmonic's, weighted by
+    their mean squared errors: the fundamental's sd and its pull by multiple scattering (up to ``LAG`` of the angle
+    from the wall's normal), the third's sd. Steep rays go by the third harmonic; near the normal, where the pull
+    vanishes, by the fundamental, whose noise is the smaller (a rectified 32 x 24 capture: 0.08-0.11 deg against the
+    third's 0.09-0.72)."""
+    (s1, sd1), (s3, sd3) = fundamental, third
+    a1, a3 = math.degrees(math.atan(s1)), math.degrees(math.atan(s3))
+    w1, w3 = 1.0 / (sd1 ** 2 + (LAG * a1) ** 2 + 1e-300), 1.0 / (sd3 ** 2 + 1e-300)
+    return math.tan(math.radians((w1 * a1 + w3 * a3) / (w1 + w3))), math.sqrt(1.0 / (w1 + w3))
+
+
 def _stripes(images, lit, x0, slope, span, kind):
     """Width, its sd, the shift order, the entry's ends along the wall, the kind and the contrast, from the first
     6 px of the beam traced back along the rays (the frame where the light travels roughly +x)."""
@@ -274,8 +288,10 @@ def locate(stack, full=None, kind=None):
     period, _, _, third = _fit_period(ys + 0.5 - slope * (xs + 0.5 - x0),
                                       images[:, lit_k] / np.maximum(images[:, lit_k].mean(axis=0), 1e-300) - 1.0,
                                       max(float(np.ptp(ys)) / 2, 2.5))
-    harmonic = 3 if kind != "sine" and third > THIRD and period / 3 >= SHARPEST else 1
-    slope, direction_sd = _slope(images, np.rot90(swing > REACH * top, k), x0, slope, period, harmonic)
+    reach = np.rot90(swing > REACH * top, k)
+    slope, direction_sd = _slope(images, reach, x0, slope, period, 1)
+    if kind != "sine" and third > THIRD and period / 3 >= SHARPEST:
+        slope, direction_sd = _combined((slope, direction_sd), _slope(images, reach, x0, slope, period, 3))
     direction = (90.0 * k + math.degrees(math.atan(slope)) + 180.0) % 360.0 - 180.0
     x0, entry_sd, y_lo, y_hi = _wall(full_k, lit_k, slope)
     width, width_sd, order, ends, kind, contrast = _stripes(images, lit_k, x0, slope, (y_lo, y_hi), kind)
