@@ -371,3 +371,19 @@ def test_a_tilted_cameras_capture_is_fitted_with_its_pose():
     assert est.sigma_t == pytest.approx(0.25, rel=1e-4) and est.albedo == pytest.approx(0.8, abs=1e-4)
     assert est.g == pytest.approx(0.3, abs=1e-4)
     assert abs(found["overhead"].sigma_t / 0.25 - 1) > 0.005
+
+
+def test_the_naive_fit_is_not_pulled_by_its_models_noise():
+    # The paper's Eq. (10) on a capture the slab model made, with the slab model's few or many photons: the misfit
+    # over two independent halves of them has no noise of its own in it. Squared instead, that noise pulled g from
+    # 0.347 (3.2e5 photons) to 0.238 (2e4); over the halves 0.351 and 0.315, the estimate's own noise.
+    from scatterscope import Pattern
+    from scatterscope.fit import SlabCaptureModel
+    from scatterscope.fit.naive import fit_naive
+    geo = Geometry((0, 0, 40, 30), ((0.0, 5.0), (0.0, 25.0)), 0.0)
+    patterns = [Pattern(4.0, float(k)) for k in range(8)]
+    single, multiple = SlabCaptureModel(geo, patterns, "fit", 12, Slab(8.0, (3.0, 5.0)), photons=400_000,
+                                        seed=7).separated(0.25, 0.2, 0.3)
+    few, many = (fit_naive(single, multiple, 0.25, SlabCaptureModel(geo, patterns, "fit", 12, Slab(8.0, (3.0, 5.0)),
+                                                                    photons=n)) for n in (20_000, 320_000))
+    assert few.g == pytest.approx(many.g, abs=0.06) and few.albedo == pytest.approx(many.albedo, abs=0.04)

@@ -43,6 +43,12 @@ class CaptureModel:
         self.renders += 1
         return self.geometry.embed(b.unit_images)
 
+    def unit_halves(self, sigma_t, g):
+        """``(2, K, rows, cols)``: ``unit_images`` under full illumination from two independent halves of the model's
+        noise (a misfit summed over products of the two has no noise of its own in it); the solver's twice."""
+        images = self.unit_images(sigma_t, g)
+        return np.stack([images, images])
+
     def pattern_images(self, sigma_t, g, blur):
         """``(N, K, rows, cols)``: every pattern's unit bounce images, projected with ``blur`` (cached)."""
         key = (float(sigma_t), float(g), float(blur))
@@ -133,6 +139,14 @@ class SlabCaptureModel(CaptureModel):
         b = render_slab(Medium(sigma_t, 1.0, g), self.geometry, slab=self.slab, bounces=self.bounces,
                         photons=self.photons, seed=self.seed, tail=self.TAIL)
         return self.geometry.embed(b.unit_images)
+
+    def unit_halves(self, sigma_t, g):
+        """Traced afresh, as ``unit_images`` without an anchor, its batches in two halves."""
+        self.renders += 1
+        b = render_slab(Medium(sigma_t, 1.0, g), self.geometry, slab=self.slab, bounces=self.bounces,
+                        photons=self.photons, seed=self.seed, tail=self.TAIL, keep_batches=True)
+        middle = len(b.batch_images) // 2
+        return self.geometry.embed(np.stack([b.batch_images[:middle].mean(axis=0), b.batch_images[middle:].mean(axis=0)]))
 
     def _render_patterns(self, sigma_t, g, blur):
         return self._images(sigma_t, g, blur)[:-1]
