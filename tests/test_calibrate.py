@@ -149,3 +149,25 @@ def test_a_board_square_to_the_camera_gives_no_pose_without_the_focal_length(tmp
                  "--pixel-size", "0.5", "--out", str(out)]) == 0
     assert "camera_mm" not in tomllib.loads(out.read_text())["camera"]["rectify"]
     assert "pose not found" in capsys.readouterr().out
+
+
+def test_info_names_the_cameras_centre(tmp_path, capsys):
+    centre = (22.5, 15.0 - 120 * np.sin(np.radians(20)), 120 * np.cos(np.radians(20)))
+    image = board_image(pinhole(centre, 500.0, (240, 320)))
+    iio.imwrite(tmp_path / "board.png", image)
+    assert main(["calibrate", str(tmp_path / "board.png"), "--board", f"{COLS}x{ROWS}", "--square-mm", "5",
+                 "--pixel-size", "0.5", "--focal-px", "500", "--out", str(tmp_path / "rig.toml")]) == 0
+    rectify = tomllib.loads((tmp_path / "rig.toml").read_text())["camera"]["rectify"]
+    cap = tmp_path / "cap"
+    cap.mkdir()
+    for k in range(2):
+        iio.imwrite(cap / f"s{k}.png", image)
+    matrix = ", ".join("[" + ", ".join(repr(v) for v in row) + "]" for row in rectify["matrix"])
+    (cap / "capture.toml").write_text(
+        'format = "scatterscope-capture/1"\n[camera]\npixel_size_mm = 0.5\n[camera.rectify]\n'
+        f"matrix = [{matrix}]\nsize = {rectify['size']}\ncamera_mm = {rectify['camera_mm']}\n[medium]\n"
+        'region = [0, 0, 90, 60]\n[light]\nentry = [[0.0, 10.0], [0.0, 50.0]]\ndirection_deg = 0.0\n[patterns]\n'
+        'width_px = 4\nimages = ["s0.png", "s1.png"]\n')
+    capsys.readouterr()
+    main(["info", str(cap)])
+    assert "the camera's centre at {:g}, {:g} mm on the grid".format(*rectify["camera_mm"][:2]) in capsys.readouterr().out
