@@ -137,17 +137,15 @@ def toward_camera(px, py, pz, camera, h, index):
     liquid, the length from the point up to the surface along it, the point ``(gx, gy)`` of the images it is seen at,
     and the weight that makes a collision's tally there the radiance of the line of sight.
 
-    ``camera = (cx, cy, cz, zref)``: its centre (px; ``cz``, the height above the floor, <= 0: ``OVERHEAD``) and the
-    height of the plane the images were rectified on. The ray toward the centre leaves the surface refracted (its
-    horizontal part ``n`` times the liquid's, Snell), and is seen where it would cross the reference plane in air
-    (the board was calibrated in the empty tank). The direction in air is taken from the point, not from where the
-    refracted ray leaves: the same to first order in the depth over the camera's distance. A pixel's tally sums
-    the collisions in the horizontal area it sees at their height per unit of its own, and a line of sight crosses
-    a layer ``dz`` in ``dz / oz``: the weight is the Jacobian of the seen point in the collision's, over ``oz``
-    (1 overhead; the Jacobian by central differences of 1e-3 px).
+    ``camera = (cx, cy, cz, zref)``: its centre (px; ``cz`` the height above the floor) and the height of the plane
+    the images were rectified on (``walk_slab`` sees an ``OVERHEAD`` camera, ``cz <= 0``, straight up without this).
+    The ray toward the centre leaves the surface refracted (its horizontal part ``n`` times the liquid's, Snell),
+    and is seen where it would cross the reference plane in air (the board was calibrated in the empty tank). The
+    direction in air is taken from the point, not from where the refracted ray leaves: the same to first order in
+    the depth over the camera's distance. A pixel's tally sums the collisions in the horizontal area it sees at
+    their height per unit of its own, and a line of sight crosses a layer ``dz`` in ``dz / oz``: the weight is the
+    Jacobian of the seen point in the collision's, over ``oz`` (the Jacobian by central differences of 1e-3 px).
     """
-    if camera[2] <= 0.0:
-        return 0.0, 0.0, 1.0, h - pz, px, py, 1.0
     ox, oy, oz, climb, gx, gy = _sight(px, py, pz, camera, h, index)
     d = 1e-3
     xa = _sight(px + d, py, pz, camera, h, index)
@@ -190,6 +188,8 @@ def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, c
     n_fields, n_phi = fields.shape[1], fields.shape[2]
     phi0 = math.atan2(wy, wx)
     ex, ey, tx, ty, length = entry
+    overhead = camera[2] <= 0.0
+    straight_up = (1.0 - fresnel(1.0, index)) / (index * index)  # out through the surface, straight up (n^2 law)
     for b in prange(seeds.shape[0]):
         state = np.array([seeds[b]], dtype=np.uint64)
         lit = np.empty(n_patterns)
@@ -214,14 +214,16 @@ def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, c
                     if recording:
                         pix[p, k:] = GONE
                     break
-                ox, oy, oz, climb, gx, gy, seen = toward_camera(px, py, pz, camera, h, index)
-                ix, iy = int(math.floor(gx)), int(math.floor(gy))
+                if overhead:  # the common case, kept as cheap as before the camera was modelled
+                    cos_view, climb, ix, iy = dz, h - pz, int(px), int(py)
+                    weight = straight_up
+                else:
+                    ox, oy, oz, climb, gx, gy, seen = toward_camera(px, py, pz, camera, h, index)
+                    cos_view, ix, iy = dx * ox + dy * oy + dz * oz, int(math.floor(gx)), int(math.floor(gy))
+                    weight = seen * (1.0 - fresnel(oz, index)) / (index * index)  # out through the surface (n^2 law)
                 inside = 0 <= ix < nx and 0 <= iy < ny and 0.0 <= pz <= h
                 if recording or inside:
-                    cos_view = dx * ox + dy * oy + dz * oz
-                    # out through the surface (n^2 law for the radiance)
-                    e = (w * seen * hg(cos_view, g) * math.exp(-sigma_t * climb) * (1.0 - fresnel(oz, index))
-                         / (index * index))
+                    e = w * weight * hg(cos_view, g) * math.exp(-sigma_t * climb)
                 if recording:
                     pix[p, k] = iy * nx + ix if inside else OUTSIDE
                     contrib[p, k] = e
