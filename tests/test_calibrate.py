@@ -135,7 +135,7 @@ def test_the_pinhole_fit_finds_the_cameras_centre(tmp_path, capsys, focal):
                  "--pixel-size", "0.5", "--out", str(out), *(["--focal-px", "500"] if focal else [])]) == 0
     found = np.array(tomllib.loads(out.read_text())["camera"]["rectify"]["camera_mm"])
     # from the board's middle: the direction within 1.5 deg, the distance within 3 % with the focal length given (the
-    # corners' 0.3 px put it 0.9 deg and 0.4 % off; the true corners, 0.01 deg), 25 % fitted
+    # detected corners' errors, up to 0.66 px, put it 0.9 deg and 0.1 % off; the true corners 0.01 deg), 25 % fitted
     offset = found - (22.5, 15.0, 0.0)
     angle = np.degrees(np.arccos(offset @ (np.array(centre) - (22.5, 15.0, 0.0)) / 120.0 / np.linalg.norm(offset)))
     assert angle < 1.5 and abs(np.linalg.norm(offset) / 120 - 1) < (0.03 if focal else 0.25), (angle, offset)
