@@ -71,3 +71,23 @@ def test_light_field_glyphs_are_directional_at_low_orders(analysis, tmp_path):
     aniso = [glyphs[(k, x, y)].max() / glyphs[(k, x, y)].mean() for k in (1, 2, 3, 4)]
     assert aniso[0] > aniso[3]
     np.testing.assert_array_equal(glyphs[(1, x, y)], fields[0, :, y, x])
+
+
+def test_the_cameras_centre_is_recorded_and_summarised():
+    from types import SimpleNamespace
+
+    from scatterscope.capture._corrections import Rectify
+    from scatterscope.report import camera_record, summary_text
+
+    rectify = Rectify(((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), (40, 30), (10.0, 7.5, 150.0))
+    seen = {}
+    for model, overhead in (("slab", False), ("slab", True), ("plane", False)):
+        result = SimpleNamespace(model=model, options={"overhead": overhead})
+        seen[model, overhead] = camera_record(result, SimpleNamespace(rectify=rectify))
+    assert seen["slab", False] == {"centre_mm": [10.0, 7.5, 150.0], "model_views": "along its line toward the centre"}
+    assert seen["slab", True]["model_views"] == seen["plane", False]["model_views"] == "straight down"
+    assert camera_record(SimpleNamespace(model="slab", options={}), SimpleNamespace(rectify=None))["centre_mm"] is None
+    record = {"capture": "cap", "unit": "1/mm", "estimator": "fit", "model": "slab", "seconds": {}, "grid": {"binning": 1},
+              "channels": [], "camera": seen["slab", False]}
+    assert ("the camera's centre at 10, 7.5 mm on the grid, 150 mm above the board: the model viewed every pixel "
+            "along its line toward the centre") in summary_text(record)

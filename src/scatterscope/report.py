@@ -97,7 +97,7 @@ def camera_record(result, capture):
     centre = None if capture.rectify is None else capture.rectify.camera_mm
     seen = result.model == "slab" and centre is not None and not result.options.get("overhead", False)
     return {"centre_mm": None if centre is None else list(centre),
-            "model_views": "along each pixel's line toward the centre" if seen else "straight down"}
+            "model_views": "along its line toward the centre" if seen else "straight down"}
 
 
 def grid_record(capture):
@@ -123,6 +123,10 @@ def summary_text(record, truth=None):
         size = f"{grid['pixel_size']:g} mm" if record["pixel_size_mm"] else f"{grid['pixel_size']} camera px"
         lines.append(f"binned {grid['binning']} x {grid['binning']} before the analysis: {record['geometry']['shape'][1]} x "
                      f"{record['geometry']['shape'][0]} px of {size} (--binning 1 keeps every pixel)")
+    camera = record.get("camera", {})
+    if camera.get("centre_mm"):
+        lines.append("the camera's centre at {:g}, {:g} mm on the grid, {:g} mm above the board: ".format(*camera["centre_mm"])
+                     + f"the model viewed every pixel {camera['model_views']}")
     for ch in record["channels"]:
         compared = ch.get("compared", {})
         head = f" channel {ch['channel']}   {'corrected [95 % interval]':34s}  {'naive (paper)':>13s}"
