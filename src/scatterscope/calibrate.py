@@ -58,9 +58,10 @@ class Calibration:
     def table(self):
         """``[camera]`` with its pixel size and the ``[camera.rectify]`` table (the camera's centre when the pinhole
         fit found it), and ``[medium]`` with the region, for ``capture.toml``."""
-        rectify = {"matrix": self.matrix.tolist(), "size": list(self.size)}
-        if self.camera_mm is not None:
-            rectify["camera_mm"] = [round(v, 4) for v in self.camera_mm]
+        from .capture._corrections import Rectify
+
+        centre = None if self.camera_mm is None else tuple(round(v, 4) for v in self.camera_mm)
+        rectify = Rectify(tuple(map(tuple, self.matrix.tolist())), tuple(self.size), centre).table()
         return {"camera": {"pixel_size_mm": self.pixel_mm, "rectify": rectify}, "medium": {"region": list(self.region)}}
 
 

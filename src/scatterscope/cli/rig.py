@@ -57,9 +57,9 @@ def _preview(image, cal):
 
 
 def run_calibrate(args):
-    for name in ("square_mm", "pixel_size") + (("focal_px",) if args.focal_px is not None else ()):
+    for name, unit in (("square_mm", "mm"), ("pixel_size", "mm")) + ((("focal_px", "px"),) if args.focal_px is not None else ()):
         if not getattr(args, name) > 0:
-            raise UsageError(f"calibrate: --{name.replace('_', '-')} must be > 0 mm, got {getattr(args, name):g}")
+            raise UsageError(f"calibrate: --{name.replace('_', '-')} must be > 0 {unit}, got {getattr(args, name):g}")
     if args.margin_mm < 0:
         raise UsageError(f"calibrate: --margin-mm must be >= 0, got {args.margin_mm:g}")
     figure = args.out.with_suffix(".png")
