@@ -147,3 +147,21 @@ def test_the_final_fit_is_not_pulled_toward_its_anchor():
     assert abs(low) < 3 * error_low and abs(high) < 3 * error_high, (low, high, error_low, error_high)
     plain = [fit(start, lambda o, t, free: corrected._gauss_newton(o, t, free, steps=3))[0] for start in (-0.2, 0.2)]
     assert abs(plain[1] - plain[0]) > bound, plain
+
+
+def test_a_step_past_the_blurs_bound_is_the_bounded_least_squares_step():
+    # Noise-free halves (both the same): the step must be the least-squares step within the box, SciPy's lsq_linear;
+    # clipped after the fact instead (the blur to 0, the others as if it had gone below), it is not.
+    from scipy.optimize import lsq_linear
+
+    from scatterscope.fit.corrected import _halves_step
+    rng = np.random.default_rng(3)
+    jac = rng.normal(size=(200, 5)) + np.outer(rng.normal(size=200), [0.0, 0.8, 0.0, 0.5, 0.9])  # columns correlated
+    theta = np.array([0.3, 0.2, 0.4, 1.0, 0.05])
+    res = jac @ np.array([0.01, 0.02, -0.03, 0.05, 0.2]) + 0.01 * rng.normal(size=200)  # wants the blur at -0.15
+    step, noise = _halves_step(jac, res, jac, res, theta)
+    bounded = lsq_linear(jac, -res, bounds=([-np.inf] * 4 + [-theta[4]], [np.inf] * 5), tol=1e-12).x
+    np.testing.assert_allclose(step, bounded, atol=1e-9)
+    assert step[4] == pytest.approx(-0.05) and np.all(noise == 0.0)
+    free = np.linalg.lstsq(jac, -res, rcond=None)[0]
+    assert free[4] < -0.05 and np.abs(free[:4] - bounded[:4]).max() > 0.01  # the clipped step's others are off

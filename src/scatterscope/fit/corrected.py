@@ -197,7 +197,11 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(
     a step taken from the last anchor without tracing again, once every
     step is within ``tol`` of its parameter's standard error plus its noise
     (a step that short, made from a gradient with no pull, needs no trace
-    of its own), or at the ``steps``-th anchor.
+    of its own), or at the ``steps``-th anchor. Steps reaching a bound of
+    ``g`` or the blur are projected (``_halves_step``). A looser ``tol``
+    (0.5) stopped 1-px stripes far from their truth: where the model's
+    noise is large the steps are short (its noise inflates ``J^T J``) and
+    converge slowly.
 
     Returns the parameters, the Jacobian and the residual (all the photons) at the last anchor, and
     ``(success, message)``.
@@ -210,8 +214,7 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(
         (jac_a, res_a), (jac_b, res_b) = (slope_jacobian(objective, theta, fit_blur, h) for h in halves)
         jac, res = (jac_a + jac_b) / 2, (res_a + res_b) / 2
         normal = inverse_normal(jac)
-        step = -normal @ (jac_a.T @ res_b + jac_b.T @ res_a) / 2
-        noise = normal @ (jac_a.T @ res_b - jac_b.T @ res_a) / 2
+        step, noise = _halves_step(jac_a, res_a, jac_b, res_b, theta)
         spread = np.sqrt(np.diag(normal) * float(res @ res) / max(res.size - free, 1))
         converged = bool(np.all(np.abs(step) <= tol * spread + np.abs(noise)))
         last = count == steps or converged
@@ -223,6 +226,32 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(
             return theta, jac, res, (converged, f"every step within {tol:g} of its standard error plus its noise at "
                                      f"anchor {count}" if converged else f"stopped at anchor {steps}, the steps "
                                      "still longer than the noise allows")
+
+
+def _halves_step(jac_a, res_a, jac_b, res_b, theta):
+    """The Gauss-Newton step of ``_anchored_gauss_newton`` and its noise, projected on the box of the parameters.
+
+    A step that would take ``g`` or the blur past a bound moves it to the bound and solves for the others with
+    that move held (an active set): clipped afterwards, the others kept the share of a move the bound took away
+    (milk-a's search left a blur of 0.05 px, which the fit wanted below 0: the next anchor's step was then 1.6
+    standard errors in ``sigma_s``, 0.44 projected; milk-b and milk-sine needed a fourth anchor, now three).
+    """
+    free = jac_a.shape[1]
+    lower = np.array([-np.inf, -np.inf, G.lower, -np.inf, 0.0])[:free]  # sigma_t, sigma_s and c: bounded() clips
+    upper = np.array([np.inf, np.inf, G.upper, np.inf, np.inf])[:free]
+    fixed, move = np.zeros(free, bool), np.zeros(free)
+    while True:
+        keep = ~fixed
+        ra, rb = res_a + jac_a @ move, res_b + jac_b @ move
+        normal = inverse_normal((jac_a[:, keep] + jac_b[:, keep]) / 2)
+        step, noise = move.copy(), np.zeros(free)
+        step[keep] = -normal @ (jac_a[:, keep].T @ rb + jac_b[:, keep].T @ ra) / 2
+        noise[keep] = normal @ (jac_a[:, keep].T @ rb - jac_b[:, keep].T @ ra) / 2
+        crossed = keep & ((theta[:free] + step < lower) | (theta[:free] + step > upper))
+        if not crossed.any() or crossed.sum() == keep.sum():
+            return step, noise
+        fixed |= crossed
+        move[crossed] = np.clip(theta[:free] + step, lower, upper)[crossed] - theta[:free][crossed]
 
 
 def landscape(single, multiple, forward, estimate, n_g=9, n_s=21, weights=None, variances=(None, None), block=1):
