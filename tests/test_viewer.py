@@ -127,3 +127,23 @@ def test_viewer_in_headless_chromium(analysis, tmp_path):
         browser.close()
     assert not errors, errors
     assert math.isfinite(moved["r"])
+
+
+@pytest.mark.parametrize("estimator", ["fit", "minmax"])
+def test_the_landscape_is_the_misfit_at_each_point(estimator):
+    # The landscape weighs one separation of the bounces by sigma_s^k for a linear estimator; each of its values
+    # must be the objective's own misfit there (relative to the grid's minimum), for minmax computed point by point.
+    from scatterscope.fit.corrected import landscape
+    from scatterscope.fit.estimate import Estimate
+    from scatterscope.fit.objective import Objective
+    geo = Geometry(region=(0, 0, 24, 16), entry=((0, 2), (0, 14)), direction_deg=0.0)
+    model = CaptureModel(geo, [Pattern(2, shift) for shift in range(4)], estimator, 6, supersample=1, n_angles=16)
+    single, multiple = model.separated(0.2, 0.15, 0.4)
+    rng = np.random.default_rng(0)
+    single, multiple = (x * (1 + 0.05 * rng.normal(size=x.shape)) for x in (single, multiple))
+    est = Estimate(0.2, 0.16, 0.35, 1.0, 0.0, 6)
+    g, sigma_s, misfit = landscape(single, multiple, model, est, n_g=3, n_s=4, block=2)
+    target = Objective(model, single, multiple, 0.0, block=2)
+    direct = np.array([[np.sum(target.at(0.2, s, gi, 0.0)[1] ** 2) for s in sigma_s] for gi in g])
+    np.testing.assert_allclose(misfit, direct / direct.min(), rtol=1e-5)
+    assert misfit.min() == 1.0 and misfit.max() > 1.05

@@ -7,9 +7,11 @@ import math
 import numpy as np
 from scipy import optimize
 
+from ..medium import bounce_weights
 from .estimate import Estimate
 from .jacobian import jacobian, slope_jacobian
-from .objective import Objective, data_points, relative_rms
+from .models import separated_components
+from .objective import Objective, data_points, relative_rms, scaled_residual
 from .parameters import NAMES, G, bounded
 from .uncertainty import inverse_normal, model_noise, residual_covariance
 
@@ -263,6 +265,15 @@ def landscape(single, multiple, forward, estimate, n_g=9, n_s=21, weights=None, 
     objective = Objective(forward, single, multiple, estimate.blur, weights, variances, block)
     g = np.clip(estimate.g + np.linspace(-0.15, 0.15, n_g), G.lower, G.upper)
     sigma_s = np.linspace(0.7, min(1.3, estimate.sigma_t / estimate.sigma_s), n_s) * estimate.sigma_s
-    misfit = np.array([[float(np.sum(objective.at(estimate.sigma_t, si, gi, estimate.blur)[1] ** 2)) for si in sigma_s]
-                       for gi in g])
+    misfit = np.array([_misfits(objective, estimate.sigma_t, gi, sigma_s, estimate.blur) for gi in g])
     return g, sigma_s, misfit / misfit.min()
+
+
+def _misfits(objective, sigma_t, g, sigma_s, blur):
+    """The misfit at ``(sigma_t, g, blur)`` for each of ``sigma_s``. A linear separation separates the bounces
+    once (``separated_components``), each ``sigma_s`` then only weighs them (Sec. 5.3); another, each anew."""
+    if objective.forward.estimator != "fit":
+        return [float(np.sum(objective.at(sigma_t, s, g, blur)[1] ** 2)) for s in sigma_s]
+    parts = objective.reduce([np.moveaxis(p, 0, -1) for p in separated_components(objective.forward, sigma_t, g, blur)])
+    return [float(np.sum(scaled_residual([p @ bounce_weights(s, p.shape[-1]) for p in parts], objective.data,
+                                         objective.weights)[1] ** 2)) for s in sigma_s]

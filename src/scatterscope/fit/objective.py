@@ -23,7 +23,7 @@ def fit_weights(image, variance=None, relative_floor=0.02):
     return np.where(finite, 1.0 / scale, 0.0)
 
 
-def _scaled_residual(models, data, weights):
+def scaled_residual(models, data, weights):
     """Best common scale ``c`` of the models for the data (linear least squares) and the weighted residual."""
     num = sum(float(np.sum(w * d * m)) for m, d, w in zip(models, data, weights))
     den = sum(float(np.sum(w * m * m)) for m, w in zip(models, weights))
@@ -127,7 +127,7 @@ class Objective:
         return self.reduce(self.forward.separated(sigma_t, sigma_s, g, blur))
 
     def at(self, sigma_t, sigma_s, g, blur):
-        return _scaled_residual(self.modelled(sigma_t, sigma_s, g, blur), self.data, self.weights)
+        return scaled_residual(self.modelled(sigma_t, sigma_s, g, blur), self.data, self.weights)
 
     def theta_residual(self, theta):
         sigma_t, sigma_s, g, c, blur = theta
