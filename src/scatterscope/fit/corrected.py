@@ -139,21 +139,33 @@ def _trust_region_search(objective, x, fit_blur):
         sigma_t = math.exp(v[0])
         return sigma_t, v[1] * sigma_t, v[2], v[3] if fit_blur else x[3]
 
+    slopes = hasattr(objective.forward, "pattern_slopes") and objective.forward.estimator == "fit"
+    kept = {}  # the last point's scale and slopes: trf asks the Jacobian where a trial is accepted, nearly every one
+
     def residual(v):
         sigma_t, sigma_s, g, blur = theta(v)
-        return objective.at(sigma_t, sigma_s, g, blur)[1]
+        if not slopes:
+            return objective.at(sigma_t, sigma_s, g, blur)[1]
+        made = objective.forward.pattern_slopes(sigma_t, g, blur)  # the images, with their slopes for exact()
+        objective.evaluations += 1
+        c, res = scaled_residual(objective.reduce(objective.forward.separate_bounces(made[0], sigma_s)),
+                                 objective.data, objective.weights)
+        kept.clear()
+        kept[tuple(v)] = (c, made)
+        return res
 
     def exact(v):
         """The slopes in ``v`` with ``c`` projected out (variable projection, Kaufman's form)."""
         sigma_t, sigma_s, g, blur = theta(v)
-        c = objective.at(sigma_t, sigma_s, g, blur)[0]
-        jac = slope_jacobian(objective, np.array([sigma_t, sigma_s, g, c, blur]), True)[0]
+        if tuple(v) not in kept:
+            residual(v)
+        c, made = kept[tuple(v)]
+        jac = slope_jacobian(objective, np.array([sigma_t, sigma_s, g, c, blur]), True, made)[0]
         scale = jac[:, 3]
         jac = jac - np.outer(scale, scale @ jac) / max(float(scale @ scale), 1e-300)
         cols = [sigma_t * jac[:, 0] + sigma_s * jac[:, 1], sigma_t * jac[:, 1], jac[:, 2], jac[:, 4]]
         return np.stack(cols[:free], axis=1)
 
-    slopes = hasattr(objective.forward, "pattern_slopes") and objective.forward.estimator == "fit"
     result = optimize.least_squares(residual, x[:free], jac=exact if slopes else "2-point",
                                     bounds=([-np.inf, 1e-6, G.lower, 0.0][:free], [np.inf, 1.0, G.upper, top][:free]),
                                     diff_step=1e-4, x_scale=[0.01, 0.01, 0.01, 0.1][:free], xtol=1e-4, ftol=1e-4,
