@@ -7,11 +7,15 @@ the estimates is the model's noise as the fit sees it. Prints the wall time (med
 beside the truth.
 
     python benchmarks/bench_analyze_slab.py [--runs 3] [--cases milk-a milk-b] [--compare] [--against-compare]
+    python benchmarks/bench_analyze_slab.py --baseline /tmp/base [--runs 3] [--cases ...]
 
 ``--compare`` fits the plane model beside the slab (``analyze --compare``);
 ``--against-compare`` runs every seed both ways, one after the other, and
 prints the ratio of the medians (the plane's fit was on by default before
-it became an option).
+it became an option). ``--baseline CHECKOUT`` (``git worktree add /tmp/base
+COMMIT``) times each case by a process of its own for that checkout and this
+one in turns, the model's default seed, after a warm-up of each (their
+compiled kernels), and prints both medians, their ratio and both estimates.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ import contextlib
 import io
 import json
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -56,13 +62,48 @@ def run(case, seed, folder, compare):
     return wall, json.loads((out / "result.json").read_text())
 
 
+COMMAND = "import sys; sys.path.insert(0, sys.argv[1]); from scatterscope.cli import main; sys.exit(main(sys.argv[2:]))"
+
+
+def timed(source, case, out):
+    """Wall time of ``scatterscope analyze`` of ``case`` by the checkout at ``source`` in a process of its own."""
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", COMMAND, str(source / "src"), "analyze", str(DATA / case), "--out", str(out),
+                    "--force"], check=True, capture_output=True)
+    return time.perf_counter() - start, json.loads((out / "result.json").read_text())
+
+
+def against(baseline, cases, runs):
+    here = Path(__file__).resolve().parents[1]
+    print("| case | baseline s (runs) | this checkout s (runs) | ratio of medians | baseline sigma_t, albedo, g | "
+          "this checkout's |")
+    print("|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for case in cases:
+            for source in (baseline, here):
+                timed(source, case, Path(tmp) / "warm")
+            walls, records = {baseline: [], here: []}, {}
+            for _ in range(runs):
+                for source in (baseline, here):
+                    wall, records[source] = timed(source, case, Path(tmp) / "out")
+                    walls[source].append(wall)
+            est = {s: ", ".join(f"{records[s]['channels'][0][n]:.4f}" for n in ("sigma_t", "albedo", "g")) for s in walls}
+            b, h = (statistics.median(walls[s]) for s in (baseline, here))
+            runs_of = {s: ", ".join(f"{w:.1f}" for w in walls[s]) for s in walls}
+            print(f"| {case} | {b:.1f} ({runs_of[baseline]}) | {h:.1f} ({runs_of[here]}) | {h / b:.2f} | {est[baseline]} | "
+                  f"{est[here]} |", flush=True)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--cases", nargs="+", default=["milk-a", "milk-b"])
     parser.add_argument("--compare", action="store_true")
     parser.add_argument("--against-compare", action="store_true")
+    parser.add_argument("--baseline", type=Path, help="a checkout of the baseline commit")
     args = parser.parse_args()
+    if args.baseline:
+        return against(args.baseline.resolve(), args.cases, args.runs)
     extra = " wall with --compare (s) |" if args.against_compare else ""
     print(f"| case | seed | wall (s) |{extra} corrected fit (s) | sigma_t (1/mm) [95 %] | albedo [95 %] | g [95 %] | truth |")
     print("|---|---|---|" + ("---|" if extra else "") + "---|---|---|---|---|")
