@@ -120,21 +120,19 @@ class SlabCaptureModel(CaptureModel):
         return (self.paths is not None and abs(math.log(sigma_t / self.paths.sigma_t)) < tol
                 and abs(g - self.paths.g) < tol)
 
-    def _lit_patterns(self, blur):
-        return [replace(p, blur=max(blur, 0.0)) for p in self.patterns] + [None]
-
     def _images(self, sigma_t, g, blur, per_batch=False, slopes=False, halves=False):
-        """Every pattern's and, last, the full illumination's unit bounce images, camera frame (``SlabPaths.unit_images``)."""
+        """Every pattern's unit bounce images, camera frame (``SlabPaths.unit_images``); with ``blur`` None, the full
+        illumination's alone (a lighting more costs the reweighting a ninth of its time or more)."""
         if self.paths is None:
             self.anchor(sigma_t, g)
-        return self.geometry.embed(self.paths.unit_images(sigma_t, g, self._lit_patterns(blur), per_batch, slopes,
-                                                          halves))
+        lit = [None] if blur is None else [replace(p, blur=max(blur, 0.0)) for p in self.patterns]
+        return self.geometry.embed(self.paths.unit_images(sigma_t, g, lit, per_batch, slopes, halves))
 
     def unit_images(self, sigma_t, g, pattern=None):
         if pattern is not None:
             raise ValueError("the slab model renders one pattern only through pattern_images")
         if self.paths is not None:
-            return self._images(sigma_t, g, 0.0)[-1]
+            return self._images(sigma_t, g, None)[0]
         self.renders += 1
         b = render_slab(Medium(sigma_t, 1.0, g), self.geometry, slab=self.slab, bounces=self.bounces,
                         photons=self.photons, seed=self.seed, tail=self.TAIL)
@@ -149,16 +147,16 @@ class SlabCaptureModel(CaptureModel):
         return self.geometry.embed(np.stack([b.batch_images[:middle].mean(axis=0), b.batch_images[middle:].mean(axis=0)]))
 
     def _render_patterns(self, sigma_t, g, blur):
-        return self._images(sigma_t, g, blur)[:-1]
+        return self._images(sigma_t, g, blur)
 
     def pattern_slopes(self, sigma_t, g, blur, halves=False):
         """``(4, N, K, rows, cols)``: ``pattern_images`` and their derivatives in ``sigma_t``, ``g`` and ``blur``;
         ``(2, 4, N, K, rows, cols)`` with ``halves``: the same from each half of the photons, independent."""
-        return self._images(sigma_t, g, blur, slopes=True, halves=halves)[..., :-1, :, :, :]
+        return self._images(sigma_t, g, blur, slopes=True, halves=halves)
 
     def batch_pattern_images(self, sigma_t, g, blur):
         """``(B, N, K, rows, cols)``: the pattern images of each Monte Carlo batch (the same paths as ``pattern_images``)."""
-        return self._images(sigma_t, g, blur, per_batch=True)[:, :-1]
+        return self._images(sigma_t, g, blur, per_batch=True)
 
 
 def _weighted_sum(images, weights):

@@ -107,10 +107,12 @@ class SlabPaths:
 
     def _lit(self, patterns, slopes):
         """What each pattern puts on each photon, per run, and its slope in the blur (empty without
-        ``slopes``); each kept for the last patterns, so a search's values and slopes at one blur share it."""
-        if self._kept.get("lit", (None,))[0] != tuple(patterns):
-            self._kept["lit"] = (tuple(patterns), {})
-        kept = self._kept["lit"][1]
+        ``slopes``); each kept for the last two sets of patterns (the full illumination's beside the patterns'), so a
+        search's values and slopes at one blur share it."""
+        lit = self._kept.setdefault("lit", {})
+        if tuple(patterns) not in lit and len(lit) > 1:
+            lit.clear()
+        kept = lit.setdefault(tuple(patterns), {})
         for slope in (False, True)[:1 + bool(slopes)]:
             if slope not in kept:
                 kept[slope] = [irradiances(run.u, patterns, slope, np.float32) for run in self.runs]
