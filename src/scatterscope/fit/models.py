@@ -122,7 +122,8 @@ class SlabCaptureModel(CaptureModel):
 
     def _images(self, sigma_t, g, blur, per_batch=False, slopes=False, halves=False):
         """Every pattern's unit bounce images, camera frame (``SlabPaths.unit_images``); with ``blur`` None, the full
-        illumination's alone (a lighting more costs the reweighting a ninth of its time or more)."""
+        illumination's alone (each lighting adds to the reweighting's cost: 2e6 photons under 8 took 0.12-0.14 s,
+        under those and the full one 0.17-0.22 s)."""
         if self.paths is None:
             self.anchor(sigma_t, g)
         lit = [None] if blur is None else [replace(p, blur=max(blur, 0.0)) for p in self.patterns]
