@@ -159,9 +159,9 @@ def test_a_step_past_the_blurs_bound_is_the_bounded_least_squares_step():
     jac = rng.normal(size=(200, 5)) + np.outer(rng.normal(size=200), [0.0, 0.8, 0.0, 0.5, 0.9])  # columns correlated
     theta = np.array([0.3, 0.2, 0.4, 1.0, 0.05])
     res = jac @ np.array([0.01, 0.02, -0.03, 0.05, 0.2]) + 0.01 * rng.normal(size=200)  # wants the blur at -0.15
-    step = _halves_step(jac, res, jac, res, theta)
+    step, noise = _halves_step(jac, res, jac, res, theta)
     bounded = lsq_linear(jac, -res, bounds=([-np.inf] * 4 + [-theta[4]], [np.inf] * 5), tol=1e-12).x
     np.testing.assert_allclose(step, bounded, atol=1e-9)
-    assert step[4] == pytest.approx(-0.05)
+    assert step[4] == pytest.approx(-0.05) and np.all(noise == 0.0)
     free = np.linalg.lstsq(jac, -res, rcond=None)[0]
     assert free[4] < -0.05 and np.abs(free[:4] - bounded[:4]).max() > 0.01  # the clipped step's others are off

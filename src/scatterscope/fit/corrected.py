@@ -24,7 +24,7 @@ def fit_corrected(single, multiple, forward, start, *, blur=0.0, fit_blur=True, 
     optimal inside, the projector blur held at ``blur``) on the cheaper
     ``search`` model (``_search``), then on the full model Gauss-Newton steps of all five
     parameters ``(sigma_t, sigma_s, g, c, blur)`` (a model of reweighted
-    paths traced anew where a step leaves them, ``_anchored_gauss_newton``), whose Jacobian
+    paths anchored anew at each, ``_anchored_gauss_newton``), whose Jacobian
     also gives the intervals: the residual's scatter, plus, for a Monte
     Carlo model, its own noise (``model_noise``).
 
@@ -68,8 +68,7 @@ def fit_corrected(single, multiple, forward, start, *, blur=0.0, fit_blur=True, 
     theta = np.array([sigma_t, sigma_s, g, fine.weigh_by_model(sigma_t, sigma_s, g, blur), blur])
     if forward is not search and hasattr(forward, "anchor") and forward.estimator == "fit":
         theta, jac, res, ending = _anchored_gauss_newton(fine, theta, fit_blur)
-        method = ("trust-region search (SciPy least_squares, trf) on the search model, then Gauss-Newton on paths traced "
-                  "anew where a step leaves them")
+        method = "trust-region search (SciPy least_squares, trf) on the search model, then Gauss-Newton anchored anew at each step"
     else:  # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
         theta, jac, res, ending = _gauss_newton(fine, theta, fit_blur, steps=0 if forward is search else 3)
         method = "trust-region search (SciPy least_squares, trf), then Gauss-Newton"
@@ -196,65 +195,60 @@ def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
     return theta, jac, res, (False, f"the misfit still fell by over {rtol:g} at the last of {steps} steps")
 
 
-def _anchored_gauss_newton(objective, theta, fit_blur, steps=20, tol=0.1, reach=(0.2, 0.1, 0.2)):
-    """Gauss-Newton on a model of reweighted paths from ``theta``, anchored anew wherever a step leaves them.
+def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(0.2, 0.1, 0.2)):
+    """Gauss-Newton on a model of reweighted paths, anchored anew at every step, from ``theta``.
 
     A model reweighted away from its anchor is noisier the farther it is,
     and a least-squares misfit, which holds the model's noise squared,
     pulls the estimate back toward the anchor (for 1-px stripes at
     ``g = 0`` it followed the anchor half-way: anchored at ``g`` 0.4 the
-    fit ended at 0.21). Here each step takes the gradient
-    ``(J_A^T r_B + J_B^T r_A) / 2`` of two independent halves of the
-    photons, whose noises multiply but do not square, so it has no pull of
-    its own. The paths are traced again only where a
-    point leaves them (``near``: the reweighting's noise grows beyond it),
-    so the steps converge on one set of paths to the point where that
-    gradient vanishes, as a plain Gauss-Newton does, and end once every
-    step is within ``tol`` of its parameter's standard error (or after
-    ``steps``). Before, the paths were traced anew at every step, and the
-    steps ended within ``tol`` plus their noise, each new trace bringing
-    noise of its own: three traces of 2e6 photons for milk-a, milk-b and
-    milk-sine, now one (the estimates moved by at most 0.2 % in ``sigma_t``,
-    0.0006 in albedo and 0.002 in ``g``, a tenth of their intervals). Steps
-    are scaled to move at most ``reach`` in ``(log sigma_t, albedo, g)``;
-    those reaching a bound of ``g`` or the blur are projected
-    (``_halves_step``).
+    fit ended at 0.21). Here each step is taken at the anchor, with the
+    gradient ``(J_A^T r_B + J_B^T r_A) / 2`` of two independent halves of
+    the photons, whose noises multiply but do not square, so it has no
+    pull of its own. Its noise shows in ``(J_A^T r_B - J_B^T r_A) / 2``,
+    which has the same spread and no signal. Steps are scaled to move at
+    most ``reach`` in ``(log sigma_t, albedo, g)``. The search ends with
+    a step taken from the last anchor without tracing again, once every
+    step is within ``tol`` of its parameter's standard error plus its noise
+    (a step that short, made from a gradient with no pull, needs no trace
+    of its own), or at the ``steps``-th anchor. Steps reaching a bound of
+    ``g`` or the blur are projected (``_halves_step``). A looser ``tol``
+    (0.5) stopped 1-px stripes far from their truth: where the model's
+    noise is large the steps are short (its noise inflates ``J^T J``) and
+    converge slowly.
 
-    Returns the parameters, the Jacobian and the residual (all the photons) at the last point the step was taken
-    from, and ``(success, message)``.
+    Returns the parameters, the Jacobian and the residual (all the photons) at the last anchor, and
+    ``(success, message)``.
     """
     forward, free = objective.forward, 5 if fit_blur else 4
-    traced = set()
     for count in range(1, steps + 1):
-        if not forward.near(theta[0], theta[2]):
-            forward.anchor(theta[0], theta[2])
-        traced.add((forward.paths.sigma_t, forward.paths.g))
+        forward.anchor(theta[0], theta[2])
         halves = forward.pattern_slopes(theta[0], theta[2], theta[4], halves=True)
         objective.evaluations += 1
         (jac_a, res_a), (jac_b, res_b) = (slope_jacobian(objective, theta, fit_blur, h) for h in halves)
         jac, res = (jac_a + jac_b) / 2, (res_a + res_b) / 2
         normal = inverse_normal(jac)
-        step = _halves_step(jac_a, res_a, jac_b, res_b, theta)
+        step, noise = _halves_step(jac_a, res_a, jac_b, res_b, theta)
         spread = np.sqrt(np.diag(normal) * float(res @ res) / max(res.size - free, 1))
-        converged = bool(np.all(np.abs(step) <= tol * spread))
+        converged = bool(np.all(np.abs(step) <= tol * spread + np.abs(noise)))
         last = count == steps or converged
         albedo = theta[1] / theta[0]
         moves = np.array([step[0] / theta[0], (step[1] - albedo * step[0]) / theta[0], step[2]])
         step *= min(1.0, *(r / max(abs(m), 1e-300) for r, m in zip(reach, moves)))
         theta = bounded(theta + np.append(step, [0.0] * (len(NAMES) - free)))
         if last:
-            on = f"{count} steps on {len(traced)} trace{'s' if len(traced) > 1 else ''} of the photons"
-            return theta, jac, res, (converged, f"every step within {tol:g} of its standard error after {on}" if converged
-                                     else f"stopped after {on}, the steps still longer than {tol:g} of their standard errors")
+            return theta, jac, res, (converged, f"every step within {tol:g} of its standard error plus its noise at "
+                                     f"anchor {count}" if converged else f"stopped at anchor {steps}, the steps "
+                                     "still longer than the noise allows")
 
 
 def _halves_step(jac_a, res_a, jac_b, res_b, theta):
-    """The Gauss-Newton step of ``_anchored_gauss_newton``, projected on the box of the parameters.
+    """The Gauss-Newton step of ``_anchored_gauss_newton`` and its noise, projected on the box of the parameters.
 
     A step that would take ``g`` or the blur past a bound moves it to the bound and solves for the others with
     that move held (an active set): clipped afterwards, the others kept the share of a move the bound took away
     (milk-a's search left a blur of 0.05 px, which the fit wanted below 0: the next anchor's step was then 1.6
-    standard errors in ``sigma_s``, 0.44 projected; milk-b and milk-sine needed a fourth anchor, then three).
+    standard errors in ``sigma_s``, 0.44 projected; milk-b and milk-sine needed a fourth anchor, now three).
     """
     free = jac_a.shape[1]
     lower = np.array([-np.inf, -np.inf, G.lower, -np.inf, 0.0])[:free]  # sigma_t, sigma_s and c: bounded() clips
@@ -263,11 +257,13 @@ def _halves_step(jac_a, res_a, jac_b, res_b, theta):
     while True:
         keep = ~fixed
         ra, rb = res_a + jac_a @ move, res_b + jac_b @ move
-        step = move.copy()
-        step[keep] = -inverse_normal((jac_a[:, keep] + jac_b[:, keep]) / 2) @ (jac_a[:, keep].T @ rb + jac_b[:, keep].T @ ra) / 2
+        normal = inverse_normal((jac_a[:, keep] + jac_b[:, keep]) / 2)
+        step, noise = move.copy(), np.zeros(free)
+        step[keep] = -normal @ (jac_a[:, keep].T @ rb + jac_b[:, keep].T @ ra) / 2
+        noise[keep] = normal @ (jac_a[:, keep].T @ rb - jac_b[:, keep].T @ ra) / 2
         crossed = keep & ((theta[:free] + step < lower) | (theta[:free] + step > upper))
         if not crossed.any() or crossed.sum() == keep.sum():
-            return step
+            return step, noise
         fixed |= crossed
         move[crossed] = np.clip(theta[:free] + step, lower, upper)[crossed] - theta[:free][crossed]
 
