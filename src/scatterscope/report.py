@@ -90,6 +90,11 @@ def result_record(result, capture):
             "seconds": {k: round(v, 3) for k, v in result.seconds.items()}}
 
 
+def centre_text(centre_mm):
+    """The camera's centre ``(x, y, height)`` (mm) as the summaries print it."""
+    return "the camera's centre at {:g}, {:g} mm on the grid, {:g} mm above the board".format(*centre_mm)
+
+
 def camera_record(result, capture):
     """``result.json``'s ``camera``: its centre from ``camera.rectify.camera_mm`` (mm from the medium grid's origin,
     and above the board; ``None`` where the capture gives none) and whether the model saw each pixel along its line
@@ -125,8 +130,7 @@ def summary_text(record, truth=None):
                      f"{record['geometry']['shape'][0]} px of {size} (--binning 1 keeps every pixel)")
     camera = record.get("camera", {})
     if camera.get("centre_mm"):
-        lines.append("the camera's centre at {:g}, {:g} mm on the grid, {:g} mm above the board: ".format(*camera["centre_mm"])
-                     + f"the model viewed every pixel {camera['model_views']}")
+        lines.append(f"{centre_text(camera['centre_mm'])}: the model viewed every pixel {camera['model_views']}")
     for ch in record["channels"]:
         compared = ch.get("compared", {})
         head = f" channel {ch['channel']}   {'corrected [95 % interval]':34s}  {'naive (paper)':>13s}"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from ..analysis import analysis_binning
 from ..capture import read_capture, survey
+from ..report import centre_text
 
 
 def add_parsers(sub):
@@ -30,8 +31,8 @@ def _survey_text(cap, surveys):
     fixes = ([f"dark frames ({len(cap.dark)})"] if cap.dark else []) + (["flat field"] if cap.flat else []) \
         + ([f"response {cap.response}"] if cap.response != "linear" else []) \
         + ([f"rectified from {cap.raw_shape[1]} x {cap.raw_shape[0]} raw px"] if cap.rectify else []) \
-        + (["the camera's centre at {:g}, {:g} mm on the grid, {:g} mm above the board (the slab model sees each pixel "
-            "along its line toward it)".format(*cap.rectify.camera_mm)] if cap.rectify and cap.rectify.camera_mm else [])
+        + ([f"{centre_text(cap.rectify.camera_mm)} (the slab model sees each pixel along its line toward it)"]
+           if cap.rectify and cap.rectify.camera_mm else [])
     if fixes:
         lines.append("  camera corrections: " + ", ".join(fixes))
     if cap.height_mm is not None:
