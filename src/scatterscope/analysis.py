@@ -283,7 +283,7 @@ def _channel(single, multiple, variances, samples, geometry, patterns, estimator
     progress(0.9, "rendering the decomposition")
     bounces = _decomposition(full, estimate, geometry, slab)
     stage("decomposition (Eq. 11)")
-    candidates = _candidates(full, estimate, grid[0])
+    candidates = _candidates(full, search, estimate, grid[0])
     stage("viewer candidates")
     compared = {}
     if model == "slab" and compare:
@@ -296,10 +296,13 @@ def _channel(single, multiple, variances, samples, geometry, patterns, estimator
                          weights)
 
 
-def _candidates(forward, estimate, g_grid, count=5):
-    """Every other ``g`` of the landscape with each bounce's separated share, on the final model."""
+def _candidates(forward, search, estimate, g_grid, count=5):
+    """Every other ``g`` of the landscape with each bounce's separated share: the estimate's on the final model (the
+    viewer's fit is the analysis'), the others on the search model, as in the landscape (a tenth of the cost)."""
     g = g_grid[::max(1, (len(g_grid) - 1) // (count - 1))]
-    parts = [separated_components(forward, estimate.sigma_t, gi, estimate.blur) for gi in g]
+    fitted = np.argmin(np.abs(g - estimate.g))
+    parts = [separated_components(forward if i == fitted else search, estimate.sigma_t, gi, estimate.blur)
+             for i, gi in enumerate(g)]
     return (np.asarray(g, float), np.stack([p[0] for p in parts]).astype(np.float32),
             np.stack([p[1] for p in parts]).astype(np.float32))
 

@@ -24,7 +24,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
+from scipy.special import chdtrc  # the chi-square survival function (scipy.stats takes 0.7 s to import)
 
 __all__ = ["Line", "ChannelSeries", "fit_series", "DOMINANT"]
 
@@ -142,5 +142,5 @@ def fit_series(records, concentrations):
                      "sigma_t": sigma_s1 + sigma_a1, "albedo": sigma_s1 / (sigma_s1 + sigma_a1), "g": g_mean}
         series.append(ChannelSeries(c, values["sigma_s"], values["sigma_a"], values["g"], errors,
                                     np.array([ch["single_share"] for ch in chans]), scattering, absorption, g_mean,
-                                    (g_mean - g_half, g_mean + g_half), float(stats.chi2.sf(g_chi2, len(c) - 1)), undiluted))
+                                    (g_mean - g_half, g_mean + g_half), float(chdtrc(len(c) - 1, g_chi2)), undiluted))
     return series

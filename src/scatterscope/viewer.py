@@ -3,7 +3,8 @@
 ``sigma_s`` enters the images only through the weights ``sigma_s^k`` of
 the bounces rendered at ``sigma_s = 1``, so once the bounces are rendered it
 can be changed by a linear combination. The viewer does that in the page:
-for the ``g`` chosen among the rendered candidates and the ``sigma_s`` of
+for the ``g`` chosen among the rendered candidates (the estimate's on the
+analysis' final model, the others on its search model) and the ``sigma_s`` of
 its slider it forms
 
 - the modelled separation ``S(sigma_s) = sum_k sigma_s^k S_k`` and
