@@ -157,7 +157,7 @@ def test_the_orders_of_a_large_region_come_from_a_coarser_one_of_the_same_tank()
     medium, slab = Medium(0.125, 0.9, 0.5), Slab(16.0, (6.0, 10.0))
     coarse = slab_orders(medium, geo, slab=slab, most=80)
     fine = slab_orders(medium, geo, slab=slab, most=80, pixels=10**9)
-    # the count rests on one order's share crossing 1e-4 in a 40000-photon run: one order either way is its noise
+    # the count rests on one order's share crossing 1e-4 in a run of 10000 photons past order 6: one order either way is its noise
     assert 10 < fine < 80 and abs(coarse - fine) <= 1, (coarse, fine)
 
 

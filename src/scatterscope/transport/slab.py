@@ -376,14 +376,15 @@ def render_slab(medium, geometry, *, slab, bounces=6, pattern=None, photons=1_00
 
 
 def slab_orders(medium, geometry, *, slab, tol=1e-4, most=60, pixels=6400):
-    """Orders until one holds at most ``tol`` of the light of ``medium`` (1/px), plus two; a quick Monte Carlo.
+    """Orders until one holds at most ``tol`` of the light of ``medium`` (1/px), plus two; a quick Monte Carlo, the
+    orders past 6 on a quarter of its photons (they made three quarters of its collisions; only their sums count).
 
     The light of an order summed over the image does not depend on the pixels, so a region of more than ``pixels``
     is rendered on a coarser one of the same tank (its tallies, ``most`` images a batch, would grow with it).
     """
     if geometry.nx * geometry.ny > pixels:
         medium, geometry, slab = _coarser(medium, geometry, slab, math.ceil(math.sqrt(geometry.nx * geometry.ny / pixels)))
-    light = render_slab(medium, geometry, slab=slab, bounces=most, photons=40_000)
+    light = render_slab(medium, geometry, slab=slab, bounces=most, photons=40_000, tail=(6, 0.25))
     light = light.images(medium.sigma_s).sum(axis=(1, 2))
     share = light / np.cumsum(light)
     return int(np.argmax(share <= tol)) + 2 if (share <= tol).any() else most
