@@ -1,9 +1,11 @@
-"""Speed of one bounce of the plane-model solver, and of the Monte Carlo.
+"""Speed of one bounce of the plane-model solver, of the Monte Carlo, and of the patterns on the photons.
 
 Prints a table: milliseconds per bounce (median of several runs) against the
 memory-bandwidth floor measured in the same run (``np.add(a, b, out=c)`` on
 float32 arrays the size of one light field), and Monte Carlo collisions per
-second. Run: ``python benchmarks/bench_transport.py``.
+second; and what a set of shifted patterns puts on 2e6 photons (the reweighting's ``irradiances``, at every new
+blur), the shifts sharing their work against pattern by pattern (``_lit``). Run:
+``python benchmarks/bench_transport.py``.
 """
 
 from __future__ import annotations
@@ -15,8 +17,8 @@ from contextlib import nullcontext
 
 import numpy as np
 
-from scatterscope import Geometry, Medium, PlanePhase, render_bounces, render_mc
-from scatterscope.transport import propagate, solver
+from scatterscope import Geometry, Medium, Pattern, PlanePhase, render_bounces, render_mc
+from scatterscope.transport import beam, propagate, solver
 from scatterscope.transport.solver import _THREADS, scatter_matrix
 
 REPEATS = 9
@@ -87,6 +89,23 @@ def mc_case(tally, photons=4_000_000):
     return statistics.median(rates)
 
 
+def lit_case(kind, shifts, blur, photons=2_000_000):
+    """Seconds of ``irradiances`` and of ``_lit`` (pattern by pattern) for ``shifts`` patterns of 4 px, value and slope."""
+    u = np.random.default_rng(0).uniform(0.0, 60.0, photons)
+    patterns = [Pattern(4.0, k * 8.0 / shifts, kind, blur) for k in range(shifts)]
+    table = np.array([(float(p.code), p.width, p.shift, p.blur) for p in patterns])
+    out = np.empty((photons, shifts), np.float32)
+
+    def shared():
+        for slope in (False, True):
+            beam.irradiances(u, patterns, slope, np.float32)
+
+    def each():
+        for slope in (False, True):
+            beam._lit(out, u, table, slope)
+    return median_seconds(shared, 5), median_seconds(each, 5)
+
+
 def main():
     print(f"# {platform.processor() or platform.machine()}, {platform.python_version()}, numpy {np.__version__}")
     print("| grid | ms per bounce | floor ms (np.add) | ratio to floor |")
@@ -105,6 +124,12 @@ def main():
     print("|---|---|")
     for est in ("collision", "track"):
         print(f"| {est} | {mc_case(est) / 1e6:.1f} M |")
+    print()
+    print("| patterns on 2e6 photons, value and slope | shifts sharing s | pattern by pattern s | ratio |")
+    print("|---|---|---|---|")
+    for kind, shifts, blur in (("stripes", 8, 0.14), ("stripes", 8, 0.5), ("sine", 4, 0.5)):
+        t, base = lit_case(kind, shifts, blur)
+        print(f"| {shifts} {kind} of 4 px, blur {blur} px | {t:.3f} | {base:.3f} | {t / base:.2f} |")
 
 
 if __name__ == "__main__":

@@ -1,5 +1,7 @@
 """I_1 against the closed form sigma_s p(pi/2) exp(-sigma_t d), integrated over each pixel."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -52,6 +54,27 @@ def test_region_offset_only_moves_the_image():
     at_origin = Geometry((0, 0, 20, 10), ((0.0, 2.0), (0.0, 8.0)), 10.0)
     offset = Geometry((7, 3, 27, 13), ((7.0, 5.0), (7.0, 11.0)), 10.0)
     np.testing.assert_allclose(beam_fluence(Medium(0.3, 1.0), offset), beam_fluence(Medium(0.3, 1.0), at_origin), rtol=1e-12)
+
+
+@pytest.mark.parametrize("width, shifts, kind", [(4.0, 8, "stripes"), (1.0, 2, "stripes"), (2.5, 8, "stripes"),
+                                                  (4 / 3, 4, "stripes"), (3.0, 5, "stripes"), (4.0, 4, "sine"),
+                                                  (2.5, 3, "sine")])
+def test_the_shifts_of_one_pattern_share_their_work_and_match_it_pattern_by_pattern(width, shifts, kind):
+    """``irradiances`` of a set of shifts (each edge's erf once a ray, ``_shared``) against ``_lit``'s pattern by
+    pattern, for blurs from a 30th of a pixel to beyond the stripes; a set it cannot share goes pattern by pattern."""
+    from scatterscope.transport.beam import _lit, _shared, irradiances
+
+    u = np.random.default_rng(3).uniform(-5.0, 75.0, 20_000)
+    for blur in (0.03, 0.14, 0.5, 1.3, 4.0):
+        patterns = [Pattern(width, 0.3 + k * 2 * width / shifts, kind, blur) for k in range(shifts)]
+        assert _shared(patterns) is not None
+        table = np.array([(float(p.code), p.width, p.shift, p.blur) for p in patterns])
+        for slope in (False, True):
+            each = np.empty((u.size, shifts))
+            _lit(each, u, table, slope)
+            np.testing.assert_allclose(irradiances(u, patterns, slope), each, rtol=0, atol=1e-12 / (blur if slope else 1))
+    assert _shared([Pattern(width, 0.0, kind, 0.5), Pattern(width, 1.0, kind, 0.6)]) is None  # two blurs
+    assert _shared([Pattern(4.0, 0.0, blur=0.5), Pattern(4.0, math.pi, blur=0.5)]) is None  # no lattice of edges
 
 
 def test_compiled_irradiances_match_the_pattern():

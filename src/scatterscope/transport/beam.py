@@ -38,12 +38,79 @@ def _lit(out, u, table, slope):
                 out[p, q] = irradiance(u[p], code, width, shift, blur)
 
 
+@njit(parallel=True, cache=True)
+def _lit_stripes(out, u, origin, step, half, offsets, blur, slope):
+    """``_lit`` of blurred stripes of one width (``half`` steps of ``step`` px) whose edges all lie on the lattice
+    ``origin + j step`` (pattern ``q`` rises at ``j = offsets[q] + 2 half m``): each edge within ``irradiance``'s
+    cut (6 / z) of a ray is computed once (its ``erf``, or the slope's term) and shared by the patterns."""
+    z = math.sqrt(0.5) / blur
+    reach = 6.0 / z / step  # steps
+    chunk = 4096
+    for c in prange((u.size + chunk - 1) // chunk):
+        edge = np.empty(int(2.0 * reach) + 3)
+        for p in range(c * chunk, min(u.size, (c + 1) * chunk)):
+            x = (u[p] - origin) / step
+            lo, hi = int(math.ceil(x - reach)), int(math.floor(x + reach))
+            for j in range(lo, hi + 1):
+                a = u[p] - origin - j * step
+                edge[j - lo] = a * math.exp(-(z * a) ** 2) if slope else 0.5 * (1.0 + math.erf(z * a))
+            for q in range(offsets.size):
+                total = 0.0
+                for m in range(-((offsets[q] + half - lo) // (2 * half)), (hi - offsets[q]) // (2 * half) + 1):
+                    rise, fall = offsets[q] + 2 * half * m, offsets[q] + 2 * half * m + half
+                    if slope:  # an edge past the window adds nothing
+                        total += (edge[rise - lo] if lo <= rise <= hi else 0.0) - (edge[fall - lo] if lo <= fall <= hi else 0.0)
+                    else:  # a step past the window is 1 behind the ray, 0 ahead
+                        total += (edge[rise - lo] if lo <= rise <= hi else (1.0 if rise < lo else 0.0)) - \
+                                 (edge[fall - lo] if lo <= fall <= hi else (1.0 if fall < lo else 0.0))
+                out[p, q] = -total * z / (blur * math.sqrt(math.pi)) if slope else total
+
+
+@njit(parallel=True, cache=True)
+def _lit_sines(out, u, origin, width, cos_shift, sin_shift, blur, slope):
+    """``_lit`` of sinusoids of one width and blur: one ``cos`` and ``sin`` a ray, each shift by the angle sum."""
+    damp = math.exp(-0.5 * (math.pi * blur / width) ** 2)
+    for p in prange(u.size):
+        x = u[p] - origin
+        theta = math.pi * (x - 2.0 * width * math.floor(x / (2.0 * width))) / width
+        c, s = math.cos(theta), math.sin(theta)
+        for q in range(cos_shift.size):
+            wave = c * cos_shift[q] + s * sin_shift[q]
+            out[p, q] = -0.5 * damp * (math.pi / width) ** 2 * blur * wave if slope else 0.5 * (1.0 + damp * wave)
+
+
+def _shared(patterns, most=64):
+    """The kernel for a set of shifts of one blurred pattern that shares the work between them, with its arguments:
+    ``_lit_sines``, or ``_lit_stripes`` where every shift is a whole number of ``width / K`` (``K <= most``);
+    ``None`` otherwise (``_lit``, pattern by pattern)."""
+    if len(patterns) < 2 or any(p is None for p in patterns):
+        return None
+    first = patterns[0]
+    if any((p.kind, p.width, p.blur) != (first.kind, first.width, first.blur) for p in patterns) or first.blur == 0.0:
+        return None
+    w = first.width
+    rel = np.mod([p.shift - first.shift for p in patterns], 2.0 * w)
+    if first.kind == "sine":
+        return _lit_sines, (first.shift, w, np.cos(np.pi * rel / w), np.sin(np.pi * rel / w), first.blur)
+    for k in range(1, most + 1):
+        steps = rel / (w / k)
+        if np.all(np.abs(steps - np.rint(steps)) <= 1e-12 * k):
+            return _lit_stripes, (first.shift, w / k, k, np.rint(steps).astype(np.int64) % (2 * k), first.blur)
+    return None
+
+
 def irradiances(u, patterns, slope=False, dtype=np.float64):
     """``(rays, N)``: what each pattern (``None``: all lit) puts on the entry rays at ``u`` (px), or with
-    ``slope`` its derivative in the blur."""
+    ``slope`` its derivative in the blur. The shifts of one blurred pattern share their work (``_shared``; 2e6
+    photons under 8 stripes of 4 px blurred by 0.14 px took 0.38 s pattern by pattern)."""
+    out = np.empty((u.size, len(patterns)), dtype)
+    shared = _shared(patterns)
+    if shared is not None:
+        kernel, args = shared
+        kernel(out, np.asarray(u, float), *args, slope)
+        return out
     table = np.array([(0.0, 1.0, 0.0, 0.0) if p is None else (float(p.code), p.width, p.shift, p.blur)
                       for p in patterns])
-    out = np.empty((u.size, len(table)), dtype)
     _lit(out, u, table, slope)
     return out
 
