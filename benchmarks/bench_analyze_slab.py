@@ -15,7 +15,8 @@ prints the ratio of the medians (the plane's fit was on by default before
 it became an option). ``--baseline CHECKOUT`` (``git worktree add /tmp/base
 COMMIT``) times each case by a process of its own for that checkout and this
 one in turns, the model's default seed, after a warm-up of each (their
-compiled kernels), and prints both medians, their ratio and both estimates.
+compiled kernels), and prints both medians, their ratio and both estimates; its ``--cases`` may also be capture
+folders (a ``scatterscope simulate`` of a blurred projector, say).
 """
 
 from __future__ import annotations
@@ -66,9 +67,11 @@ COMMAND = "import sys; sys.path.insert(0, sys.argv[1]); from scatterscope.cli im
 
 
 def timed(source, case, out):
-    """Wall time of ``scatterscope analyze`` of ``case`` by the checkout at ``source`` in a process of its own."""
+    """Wall time of ``scatterscope analyze`` of ``case`` (a Mitsuba capture's name, or a folder) by the checkout at
+    ``source`` in a process of its own."""
+    folder = Path(case) if Path(case).is_dir() else DATA / case
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-c", COMMAND, str(source / "src"), "analyze", str(DATA / case), "--out", str(out),
+    subprocess.run([sys.executable, "-c", COMMAND, str(source / "src"), "analyze", str(folder.resolve()), "--out", str(out),
                     "--force"], check=True, capture_output=True)
     return time.perf_counter() - start, json.loads((out / "result.json").read_text())
 
@@ -90,7 +93,7 @@ def against(baseline, cases, runs):
             est = {s: ", ".join(f"{records[s]['channels'][0][n]:.4f}" for n in ("sigma_t", "albedo", "g")) for s in walls}
             b, h = (statistics.median(walls[s]) for s in (baseline, here))
             runs_of = {s: ", ".join(f"{w:.1f}" for w in walls[s]) for s in walls}
-            print(f"| {case} | {b:.1f} ({runs_of[baseline]}) | {h:.1f} ({runs_of[here]}) | {h / b:.2f} | {est[baseline]} | "
+            print(f"| {Path(case).name} | {b:.1f} ({runs_of[baseline]}) | {h:.1f} ({runs_of[here]}) | {h / b:.2f} | {est[baseline]} | "
                   f"{est[here]} |", flush=True)
 
 
