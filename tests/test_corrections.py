@@ -194,11 +194,11 @@ def test_openexr_images_read_as_the_float_tiffs_they_hold(tmp_path, clean, preci
         probe(rgb, "patterns.images")
 
 
-def test_compiled_resampling_matches_scipy_and_the_table_the_formula():
-    """``Rectify.resample`` (one compiled pass) against ``resample_reference`` (SciPy's map_coordinates): a tilted,
+def test_the_resampling_matches_scipy_and_the_table_the_formula():
+    """``Rectify.resample`` (OpenCV's warp) against ``resample_reference`` (SciPy's map_coordinates): a tilted,
     rotated homography whose grid runs past the raw frame, a shift by whole pixels, a grid coarser than the raw
-    pixels (each grid pixel the mean of 3 x 3 points), two channels, saturated pixels; and the linearising table of
-    integer images against the formula on every value."""
+    pixels (each grid pixel the mean of 3 x 3 points), one, two and three channels, saturated pixels; and the
+    linearising table of integer images against the formula on every value."""
     from scatterscope.capture._corrections import Rectify, _formula, linearise
 
     rng = np.random.default_rng(4)
@@ -211,12 +211,13 @@ def test_compiled_resampling_matches_scipy_and_the_table_the_formula():
             (np.array([[0.4, 0.1, 1.0], [-0.1, 0.4, 6.0], [1e-3, 0.0, 1.0]]), (24, 20), 3)):  # raw px finer: by area
         rect = Rectify(tuple(map(tuple, matrix)), size)
         assert rect.samples == samples
-        out, clipped = rect.resample(image)
-        want, want_clipped = rect.resample_reference(image)
-        assert np.isnan(want).any() and want_clipped.any() and not want_clipped.all()  # leaves the frame, meets NaN
-        np.testing.assert_array_equal(np.isnan(out), np.isnan(want))
-        np.testing.assert_allclose(out[~np.isnan(out)], want[~np.isnan(want)], rtol=1e-6, atol=1e-4)
-        np.testing.assert_array_equal(clipped, want_clipped)
+        for planes in (image, image[..., :1], np.concatenate([image, image[..., :1]], axis=2)):  # 2, 1 and 3 channels
+            out, clipped = rect.resample(planes)
+            want, want_clipped = rect.resample_reference(planes)
+            assert np.isnan(want).any() and want_clipped.any() and not want_clipped.all()  # leaves the frame, meets NaN
+            np.testing.assert_array_equal(np.isnan(out), np.isnan(want))
+            np.testing.assert_allclose(out[~np.isnan(out)], want[~np.isnan(want)], rtol=1e-6, atol=1e-4)
+            np.testing.assert_array_equal(clipped, want_clipped)
     for dtype, response in ((np.uint8, "srgb"), (np.uint16, 2.2), (np.uint16, "srgb")):
         values = np.arange(np.iinfo(dtype).max + 1).astype(dtype)
         full = float(np.iinfo(dtype).max)

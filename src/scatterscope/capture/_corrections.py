@@ -8,14 +8,15 @@ Integer images go through one compiled pass (``correct``): each value
 linearised through a table of every value (the same numbers as the
 formula, at a gather's cost), its black subtracted and its flat divided;
 ``correct_reference`` is the same in NumPy. The rectification's bilinear
-resampling is another (``Rectify.resample``), each grid pixel's raw point
-found from the homography as it goes; ``Rectify.resample_reference``
-(SciPy's ``map_coordinates``) is the reference it is tested against.
+resampling is OpenCV's ``warpPerspective`` (``Rectify.resample``; from
+OpenCV 5 its weights are exact, where 4.x rounded them to 1/32 px), with the
+frame's edge and the saturated pixels kept as the format says;
+``Rectify.resample_reference`` (SciPy's ``map_coordinates``) is the
+reference it is tested against.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -149,12 +150,45 @@ class Rectify:
         """``image`` (rows, cols, channels, NaN where saturated) on the grid: each grid pixel the mean of the raw
         image, bilinear, at its ``samples`` x ``samples`` points (its area, where raw pixels are finer than the grid's:
         the models predict a grid pixel's mean, and a point sample of a finer image is sharper than that); NaN where a
-        point falls outside the raw frame and where one draws on a NaN raw pixel, and a mask of the latter."""
-        out = np.empty(self.shape + image.shape[2:], np.float32)
-        clipped = np.empty(out.shape, bool)
-        _bilinear(np.ascontiguousarray(image, np.float32), np.linalg.inv(np.array(self.matrix, float)), self.samples,
-                  out, clipped)
-        return out, clipped
+        point falls outside the raw frame and where one draws on a NaN raw pixel, and a mask of the latter.
+
+        OpenCV spreads a NaN to its neighbours of weight 0 too (a point on a raw pixel, a whole-pixel shift), so the
+        NaN pixels are warped as a mask of their own, and the frame's edge is ``_outside``'s.
+        """
+        import cv2
+
+        image = np.ascontiguousarray(image, np.float32)
+        n, (rows, cols), channels = self.samples, self.shape, image.shape[2]
+        matrix = self._warp_matrix()
+
+        def warp(planes):
+            out = np.empty((rows * n, cols * n, channels), np.float32)
+            step = channels if channels in (1, 3, 4) else 1  # OpenCV 5.1 rounds the weights of 2 channels to 1/32 px
+            for c in range(0, channels, step):
+                out[..., c:c + step] = cv2.warpPerspective(
+                    np.ascontiguousarray(planes[..., c:c + step]), matrix, (cols * n, rows * n), flags=cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(rows * n, cols * n, step)
+            return out
+
+        nan = np.isnan(image)
+        saturated = bool(nan.any())
+        values = warp(np.where(nan, np.float32(0.0), image) if saturated else image)
+        hit = warp(nan.astype(np.float32)) > 0 if saturated else np.zeros(values.shape, bool)
+        if n > 1:
+            values = values.reshape(rows, n, cols, n, channels).mean(axis=(1, 3))
+            hit = hit.reshape(rows, n, cols, n, channels).any(axis=(1, 3))
+        outside = _outside(self.matrix, self.size, n, image.shape[:2])[..., None]
+        clipped = hit & ~outside
+        np.copyto(values, np.float32(np.nan), where=outside | hit)
+        return values, clipped
+
+    def _warp_matrix(self):
+        """The homography as OpenCV takes it: raw array coordinates (pixel centres at whole numbers) to those of the
+        grid's ``samples``-times finer points."""
+        n = self.samples
+        fine = np.array([[n, 0.0, -0.5], [0.0, n, -0.5], [0.0, 0.0, 1.0]])
+        centres = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]])
+        return fine @ np.array(self.matrix, float) @ centres
 
     def resample_reference(self, image):
         """``resample`` by SciPy's ``map_coordinates`` (order 1, constant NaN outside)."""
@@ -172,64 +206,21 @@ class Rectify:
         return out, clipped
 
 
-@njit(cache=True, inline="always")
-def _lerp(image, r, q, ch):
-    """The raw ``image`` at the continuous array point ``(r, q)`` (inside the frame), bilinear, from its neighbours of
-    non-zero weight only."""
-    last_row, last_col = image.shape[0] - 1, image.shape[1] - 1
-    k, m = int(r), int(q)
-    wy, wx = np.float32(r - k), np.float32(q - m)
-    k1, m1 = min(k + 1, last_row), min(m + 1, last_col)
-    top = image[k, m, ch]
-    if wx > 0.0:
-        top += wx * (image[k, m1, ch] - top)
-    if wy > 0.0:
-        bottom = image[k1, m, ch]
-        if wx > 0.0:
-            bottom += wx * (image[k1, m1, ch] - bottom)
-        top += wy * (bottom - top)
-    return top
-
-
-@njit(parallel=True, cache=True)
-def _bilinear(image, inverse, n, out, clipped):
-    """``Rectify.resample``'s pass: the ``n`` x ``n`` points of each grid pixel taken to the raw frame by ``inverse``
-    (the homography's inverse), a row of points at a time (apart from the gathers, which it speeds by a fifth), each
-    drawn from its raw neighbours of non-zero weight (a NaN among them makes the pixel NaN), and averaged; one point,
-    the centre, without a sum (the common case, a fifth of the time)."""
-    rows, cols, channels = out.shape
-    last_row, last_col = image.shape[0] - 1, image.shape[1] - 1
-    for i in prange(rows):
-        r, q = np.empty((n, cols * n)), np.empty((n, cols * n))
-        for a in range(n):
-            y = i + (a + 0.5) / n
-            for j in range(cols * n):
-                x = (j + 0.5) / n
-                w = inverse[2, 0] * x + inverse[2, 1] * y + inverse[2, 2]
-                r[a, j] = (inverse[1, 0] * x + inverse[1, 1] * y + inverse[1, 2]) / w - 0.5
-                q[a, j] = (inverse[0, 0] * x + inverse[0, 1] * y + inverse[0, 2]) / w - 0.5
-        for j in range(cols):
-            if n == 1:
-                if 0.0 <= r[0, j] <= last_row and 0.0 <= q[0, j] <= last_col:
-                    for ch in range(channels):
-                        value = _lerp(image, r[0, j], q[0, j], ch)
-                        out[i, j, ch] = value
-                        clipped[i, j, ch] = value != value
-                else:
-                    for ch in range(channels):
-                        out[i, j, ch] = math.nan
-                        clipped[i, j, ch] = False
-                continue
-            outside = False
-            for a in range(n):
-                for b in range(j * n, (j + 1) * n):
-                    outside |= not (0.0 <= r[a, b] <= last_row and 0.0 <= q[a, b] <= last_col)
-            for ch in range(channels):
-                total = np.float32(0.0)
-                if not outside:
-                    for a in range(n):
-                        for b in range(j * n, (j + 1) * n):
-                            total += _lerp(image, r[a, b], q[a, b], ch)
-                value = math.nan if outside else total / np.float32(n * n)
-                out[i, j, ch] = value
-                clipped[i, j, ch] = not outside and value != value
+@lru_cache(maxsize=2)
+def _outside(matrix, size, samples, raw_shape):
+    """Grid pixels ``(rows, cols)`` with a point (of ``samples`` x ``samples``) outside the raw frame of
+    ``raw_shape``: its raw array coordinates past ``[0, rows - 1] x [0, cols - 1]``. Once per capture, a grid row at a
+    time."""
+    inverse = np.linalg.inv(np.array(matrix, float))
+    (cols, rows), n = size, samples
+    sub = (np.arange(n) + 0.5) / n
+    x = (np.arange(cols)[:, None] + sub).ravel()
+    out = np.empty((rows, cols), bool)
+    for i in range(rows):
+        y = (i + sub)[:, None]
+        w = inverse[2, 0] * x + inverse[2, 1] * y + inverse[2, 2]
+        r = (inverse[1, 0] * x + inverse[1, 1] * y + inverse[1, 2]) / w - 0.5
+        q = (inverse[0, 0] * x + inverse[0, 1] * y + inverse[0, 2]) / w - 0.5
+        inside = (r >= 0.0) & (r <= raw_shape[0] - 1) & (q >= 0.0) & (q <= raw_shape[1] - 1)
+        out[i] = ~inside.reshape(n, cols, n).all(axis=(0, 2))
+    return out
