@@ -250,7 +250,7 @@ class Capture:
         image, saturated = correct(raw, self.response, self._full_scale, self._black,
                                    None if self.flat is None else self._flat, self.saturation)
         if self.rectify is not None:
-            image, saturated = self.rectify.resample(image)
+            image, saturated = self.rectify.resample(image, saturated)
         if self.binning is not None:  # a block with a saturated pixel is NaN, and saturated
             image, saturated = self._blocks(image), self._blocks(saturated).any(axis=(1, 3))
             image = image.mean(axis=(1, 3), dtype=np.float64).astype(np.float32)

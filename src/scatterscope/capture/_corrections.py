@@ -146,11 +146,12 @@ class Rectify:
         raw = np.tensordot(inverse, np.stack([x, y, np.ones_like(x)]), axes=1)
         return np.stack([raw[1] / raw[2] - 0.5, raw[0] / raw[2] - 0.5])
 
-    def resample(self, image):
+    def resample(self, image, nan=None):
         """``image`` (rows, cols, channels, NaN where saturated) on the grid: each grid pixel the mean of the raw
         image, bilinear, at its ``samples`` x ``samples`` points (its area, where raw pixels are finer than the grid's:
         the models predict a grid pixel's mean, and a point sample of a finer image is sharper than that); NaN where a
-        point falls outside the raw frame and where one draws on a NaN raw pixel, and a mask of the latter.
+        point falls outside the raw frame and where one draws on a NaN raw pixel, and a mask of the latter. ``nan``:
+        the mask of ``image``'s NaN pixels where the caller has it (``correct``'s), else found here.
 
         OpenCV spreads a NaN to its neighbours of weight 0 too (a point on a raw pixel, a whole-pixel shift), so the
         NaN pixels are warped as a mask of their own, and the frame's edge is ``_outside``'s.
@@ -170,16 +171,20 @@ class Rectify:
                     borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(rows * n, cols * n, step)
             return out
 
-        nan = np.isnan(image)
+        nan = np.isnan(image) if nan is None else nan
         saturated = bool(nan.any())
         values = warp(np.where(nan, np.float32(0.0), image) if saturated else image)
-        hit = warp(nan.astype(np.float32)) > 0 if saturated else np.zeros(values.shape, bool)
         if n > 1:
             values = values.reshape(rows, n, cols, n, channels).mean(axis=(1, 3))
-            hit = hit.reshape(rows, n, cols, n, channels).any(axis=(1, 3))
         outside = _outside(self.matrix, self.size, n, image.shape[:2])[..., None]
+        np.copyto(values, np.float32(np.nan), where=outside)
+        if not saturated:
+            return values, np.zeros(values.shape, bool)
+        hit = warp(nan.astype(np.float32)) > 0
+        if n > 1:
+            hit = hit.reshape(rows, n, cols, n, channels).any(axis=(1, 3))
         clipped = hit & ~outside
-        np.copyto(values, np.float32(np.nan), where=outside | hit)
+        values[clipped] = np.nan
         return values, clipped
 
     def _warp_matrix(self):
