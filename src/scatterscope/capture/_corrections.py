@@ -163,13 +163,13 @@ class Rectify:
         matrix = self._warp_matrix()
 
         def warp(planes):
-            out = np.empty((rows * n, cols * n, channels), np.float32)
-            step = channels if channels in (1, 3, 4) else 1  # OpenCV 5.1 rounds the weights of 2 channels to 1/32 px
-            for c in range(0, channels, step):
-                out[..., c:c + step] = cv2.warpPerspective(
-                    np.ascontiguousarray(planes[..., c:c + step]), matrix, (cols * n, rows * n), flags=cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(rows * n, cols * n, step)
-            return out
+            def one(part):
+                return cv2.warpPerspective(np.ascontiguousarray(part), matrix, (cols * n, rows * n), flags=cv2.INTER_LINEAR,
+                                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+            if channels in (1, 3, 4):  # OpenCV 5.1 rounds the weights of 2 channels to 1/32 px: they go one by one
+                return one(planes).reshape(rows * n, cols * n, channels)
+            return np.stack([one(planes[..., c]) for c in range(channels)], axis=-1)
 
         nan = np.isnan(image) if nan is None else nan
         saturated = bool(nan.any())
