@@ -227,7 +227,7 @@ def test_the_resampling_matches_scipy_and_the_table_the_formula():
 @pytest.mark.parametrize("dtype, response", [(np.uint8, "srgb"), (np.uint16, 2.2), (np.uint16, "linear"), (np.float32, "linear")])
 def test_the_compiled_correction_is_numpys_step_by_step(dtype, response):
     """``correct`` (one compiled pass for integer images) gives ``correct_reference``'s numbers bit for bit: the table,
-    a dark frame or one black value, a flat or none, saturated values NaN."""
+    a dark frame, one black value or one a channel, a flat or none, saturated values NaN."""
     from scatterscope.capture._corrections import correct, correct_reference
 
     rng = np.random.default_rng(5)
@@ -235,7 +235,9 @@ def test_the_compiled_correction_is_numpys_step_by_step(dtype, response):
     raw = (rng.uniform(0, full, (29, 31, 3))).astype(dtype)
     frame = rng.uniform(0.0, 0.02, raw.shape).astype(np.float32) * (1.0 if response != "linear" else full)
     flat = rng.uniform(0.7, 1.3, raw.shape).astype(np.float32)
-    for black, divide, saturation in ((frame, flat, 0.95 * full), (np.float32(0.01 * full), None, None)):
+    per_channel = np.array([[[0.01, 0.02, 0.03]]], np.float32) * (1.0 if response != "linear" else full)
+    for black, divide, saturation in ((frame, flat, 0.95 * full), (np.float32(0.01 * full), None, None),
+                                      (per_channel, flat, 0.9 * full)):
         got, got_saturated = correct(raw, response, full, black, divide, saturation)
         want, want_saturated = correct_reference(raw, response, full, black, divide, saturation)
         np.testing.assert_array_equal(got, want)  # NaN where saturated, in both

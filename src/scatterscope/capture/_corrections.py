@@ -50,12 +50,18 @@ def correct(raw, response, full_scale, black, flat, saturation):
         return correct_reference(raw, response, full_scale, black, flat, saturation)  # NumPy's cast beats a gather
     table = (np.arange(np.iinfo(raw.dtype).max + 1, dtype=np.float32) if response == "linear"
              else _table(response, raw.dtype.str, float(full_scale)))
-    channels = raw.shape[2]
-    black = np.ascontiguousarray(np.broadcast_to(black, (1, 1, channels)) if np.ndim(black) < 3 else black, np.float32)
-    flat = np.ones((1, 1, channels), np.float32) if flat is None else np.ascontiguousarray(flat, np.float32)
-    out, saturated = np.empty(raw.shape, np.float32), np.empty(raw.shape, bool)
-    _correct(raw, table, black, flat, np.inf if saturation is None else float(saturation), out, saturated)
-    return out, saturated
+    rows, cols, channels = raw.shape
+
+    def rows_of(frame, default):  # a frame, or one value per channel repeated along a row
+        frame = np.asarray(default if frame is None else frame, np.float32)
+        if frame.shape[:2] == (rows, cols):
+            return np.ascontiguousarray(frame).reshape(rows, cols * channels)
+        return np.tile(np.broadcast_to(frame, (1, 1, channels)), (1, cols, 1)).reshape(1, cols * channels)
+
+    out, saturated = np.empty((rows, cols * channels), np.float32), np.empty((rows, cols * channels), bool)
+    _correct(np.ascontiguousarray(raw).reshape(rows, cols * channels), table, rows_of(black, 0.0), rows_of(flat, 1.0),
+             np.inf if saturation is None else float(saturation), out, saturated)
+    return out.reshape(raw.shape), saturated.reshape(raw.shape)
 
 
 def correct_reference(raw, response, full_scale, black, flat, saturation):
@@ -71,19 +77,16 @@ def correct_reference(raw, response, full_scale, black, flat, saturation):
 
 @njit(parallel=True, cache=True)
 def _correct(raw, table, black, flat, saturation, out, saturated):
-    """``correct``'s pass; ``black`` and ``flat`` frames, or one value per channel (first axis 1)."""
-    rows, cols, channels = raw.shape
-    whole_black, whole_flat = black.shape[0] > 1, flat.shape[0] > 1
+    """``correct``'s pass over ``(rows, cols * channels)``; ``black`` and ``flat`` frames of that shape, or one row
+    (the channels' values repeated). A loop over the channels inside each pixel took 2.6 times as long."""
+    rows, n = raw.shape
+    black_step, flat_step = min(black.shape[0] - 1, 1), min(flat.shape[0] - 1, 1)  # 0: one row for every row
     for i in prange(rows):
-        for j in range(cols):
-            for c in range(channels):
-                v = raw[i, j, c]
-                saturated[i, j, c] = v >= saturation
-                if v >= saturation:
-                    out[i, j, c] = np.nan
-                    continue
-                dark = black[i, j, c] if whole_black else black[0, 0, c]
-                out[i, j, c] = (table[v] - dark) / (flat[i, j, c] if whole_flat else flat[0, 0, c])
+        b, f = i * black_step, i * flat_step
+        for j in range(n):
+            v = raw[i, j]
+            saturated[i, j] = v >= saturation
+            out[i, j] = np.nan if v >= saturation else (table[v] - black[b, j]) / flat[f, j]
 
 
 def _formula(raw, response, full_scale):
