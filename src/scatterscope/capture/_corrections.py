@@ -138,14 +138,15 @@ class Rectify:
             widest = max(widest, float(np.linalg.norm(jac, axis=0).max()))
         return max(1, round(widest))
 
-    def _points(self):
-        """Raw array coordinates (row, column) of the ``samples`` x ``samples`` points of each grid pixel, float64
-        ``(2, rows, samples, cols, samples)``."""
+    def _points(self, rows=None):
+        """Raw array coordinates (row, column) of the ``samples`` x ``samples`` points of each grid pixel of ``rows``
+        (a range of grid rows; all by default), float64 ``(2, rows, samples, cols, samples)``."""
         inverse = np.linalg.inv(np.array(self.matrix, float))
         n = self.samples
+        rows = np.arange(self.shape[0]) if rows is None else np.asarray(rows)
         sub = (np.arange(n) + 0.5) / n
-        y = (np.arange(self.shape[0])[:, None] + sub)[:, :, None, None] + np.zeros((1, 1, self.shape[1], n))
-        x = (np.arange(self.shape[1])[:, None] + sub)[None, None] + np.zeros((self.shape[0], n, 1, 1))
+        y = (rows[:, None] + sub)[:, :, None, None] + np.zeros((1, 1, self.shape[1], n))
+        x = (np.arange(self.shape[1])[:, None] + sub)[None, None] + np.zeros((rows.size, n, 1, 1))
         raw = np.tensordot(inverse, np.stack([x, y, np.ones_like(x)]), axes=1)
         return np.stack([raw[1] / raw[2] - 0.5, raw[0] / raw[2] - 0.5])
 
@@ -179,7 +180,7 @@ class Rectify:
         values = warp(np.where(nan, np.float32(0.0), image) if saturated else image)
         if n > 1:
             values = values.reshape(rows, n, cols, n, channels).mean(axis=(1, 3))
-        outside = _outside(self.matrix, self.size, n, image.shape[:2])[..., None]
+        outside = _outside(self, image.shape[:2])[..., None]
         np.copyto(values, np.float32(np.nan), where=outside)
         if not saturated:
             return values, np.zeros(values.shape, bool)
@@ -215,20 +216,13 @@ class Rectify:
 
 
 @lru_cache(maxsize=2)
-def _outside(matrix, size, samples, raw_shape):
-    """Grid pixels ``(rows, cols)`` with a point (of ``samples`` x ``samples``) outside the raw frame of
-    ``raw_shape``: its raw array coordinates past ``[0, rows - 1] x [0, cols - 1]``. Once per capture, a grid row at a
-    time."""
-    inverse = np.linalg.inv(np.array(matrix, float))
-    (cols, rows), n = size, samples
-    sub = (np.arange(n) + 0.5) / n
-    x = (np.arange(cols)[:, None] + sub).ravel()
-    out = np.empty((rows, cols), bool)
-    for i in range(rows):
-        y = (i + sub)[:, None]
-        w = inverse[2, 0] * x + inverse[2, 1] * y + inverse[2, 2]
-        r = (inverse[1, 0] * x + inverse[1, 1] * y + inverse[1, 2]) / w - 0.5
-        q = (inverse[0, 0] * x + inverse[0, 1] * y + inverse[0, 2]) / w - 0.5
+def _outside(rectify, raw_shape, chunk=64):
+    """Grid pixels ``(rows, cols)`` of ``rectify`` with a point (``Rectify._points``) outside the raw frame of
+    ``raw_shape``: its raw array coordinates past ``[0, rows - 1] x [0, cols - 1]``. Once per capture, ``chunk`` grid
+    rows at a time."""
+    out = np.empty(rectify.shape, bool)
+    for first in range(0, rectify.shape[0], chunk):
+        r, q = rectify._points(range(first, min(first + chunk, rectify.shape[0])))
         inside = (r >= 0.0) & (r <= raw_shape[0] - 1) & (q >= 0.0) & (q <= raw_shape[1] - 1)
-        out[i] = ~inside.reshape(n, cols, n).all(axis=(0, 2))
+        out[first:first + chunk] = ~inside.all(axis=(1, 3))
     return out
