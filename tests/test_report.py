@@ -61,6 +61,30 @@ def test_figures_plot_the_results_arrays(analysis, tmp_path):
     assert abs(grid["g"][i] - ch["g"]) <= 0.04 and abs(grid["sigma_s"][j] / ch["sigma_s"] - 1) <= 0.04
 
 
+def test_figures_keep_every_label_on_the_canvas_and_off_the_other_panels(analysis, tmp_path, monkeypatch):
+    # the report's figures have fixed margins (viz._margins): no label may fall off the figure or onto another panel
+    import shutil
+
+    from scatterscope.report import _figures
+
+    folder = shutil.copytree(analysis, tmp_path / "copy")
+    drawn = []
+    monkeypatch.setattr(viz, "_save", lambda fig, stem: drawn.append((stem.name, fig)))
+    _figures(folder, json.loads((folder / "result.json").read_text()))
+    assert [name for name, _ in drawn] == ["separation", "attenuation", "bounce_profiles", "lightfields", "landscape"]
+    for name, fig in drawn:
+        renderer = fig.canvas.get_renderer()
+        fig.draw_without_rendering()
+        boxes = [ax.get_tightbbox(renderer) for ax in fig.axes if ax.get_visible()]
+        page = fig.bbox
+        for box in boxes:
+            assert page.x0 - 1 <= box.x0 and box.x1 <= page.x1 + 1 and page.y0 - 1 <= box.y0 and box.y1 <= page.y1 + 1, name
+        for i, a in enumerate(boxes):
+            for b in boxes[i + 1:]:
+                overlap = min(a.x1, b.x1) - max(a.x0, b.x0), min(a.y1, b.y1) - max(a.y0, b.y0)
+                assert min(overlap) <= 1, (name, a, b)
+
+
 def test_light_field_glyphs_are_directional_at_low_orders(analysis, tmp_path):
     import h5py
     with h5py.File(analysis / "lightfield.h5") as f:

@@ -75,6 +75,13 @@ def _save(fig, stem):
     _pyplot().close(fig)
 
 
+def _margins(fig, left, right, bottom, top, wspace=0.2, hspace=0.2):
+    """Fixed margins, inches: ``tight_layout`` measures every label anew (0.2-0.4 s a figure, 1.4 s of a report's 3.4)."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=left / w, right=1.0 - right / w, bottom=bottom / h, top=1.0 - top / h, wspace=wspace,
+                        hspace=hspace)
+
+
 def _image_panel(ax, fig, image, title, label):
     im = ax.imshow(image, cmap=IMAGE_MAP, origin="upper", interpolation="nearest")
     ax.set_title(title, fontsize=10)
@@ -91,7 +98,7 @@ def plot_separation(captured, single, multiple, stem, unit="DN"):
     for ax, image, title in zip(axes, data.values(), ("a captured image (first shift)",
                                                               "single scattering I1", "multiple scattering IM")):
         _image_panel(ax, fig, image, title, f"linear value ({unit})")
-    fig.tight_layout()
+    _margins(fig, 0.7, 0.7, 0.25, 0.25, wspace=0.35)
     _save(fig, stem)
     return data
 
@@ -114,7 +121,7 @@ def plot_attenuation(distance, profile, sigma_t, c, interval, stem, length_unit=
     ax.set_title("Attenuation along the rays (Eq. 9)", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
+    _margins(fig, 0.95, 0.2, 0.6, 0.35)
     _save(fig, stem)
     return {"distance": d, "profile": np.asarray(profile, float), "fit": fit, "band": (lo, hi)}
 
@@ -146,7 +153,7 @@ def plot_bounce_profiles(distance, profiles, stem, length_unit="px", bounces=8):
     ax.set_title("Per-bounce profiles for the fitted medium", fontsize=10)
     ax.legend(fontsize=8, ncol=2)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
+    _margins(fig, 0.75, 0.2, 0.6, 0.35)
     _save(fig, stem)
     return {"distance": np.asarray(distance), "profiles": np.asarray(profiles), "peaks": peaks}
 
@@ -181,7 +188,7 @@ def plot_lightfields(images, fields, theta, stem, grid=(4, 3), bounces=4):
                 r = np.append(r, r[0])
                 ax.plot(x + r * np.cos(ang), y + r * np.sin(ang), color="white", lw=0.8)
                 glyphs[(k + 1, int(x), int(y))] = lobe
-    fig.tight_layout()
+    _margins(fig, 0.3, 0.6, 0.6, 0.35, wspace=0.08, hspace=0.4)
     _save(fig, stem)
     return glyphs
 
@@ -198,7 +205,7 @@ def plot_landscape(g, sigma_s, misfit, best, stem, unit="1/px"):
     ax.set_ylabel("g")
     ax.set_title("Fit landscape (sigma_t held at its estimate)", fontsize=10)
     ax.legend(fontsize=8)
-    fig.tight_layout()
+    _margins(fig, 0.8, 0.3, 0.6, 0.35)
     _save(fig, stem)
     return {"g": np.asarray(g), "sigma_s": np.asarray(sigma_s), "misfit": np.asarray(misfit)}
 
