@@ -76,7 +76,7 @@ def _save(fig, stem):
 
 
 def _margins(fig, left, right, bottom, top, wspace=0.2, hspace=0.2):
-    """Fixed margins, inches: ``tight_layout`` measures every label anew (0.2-0.4 s a figure, 1.4 s of a report's 3.4)."""
+    """Fixed margins, inches: ``tight_layout`` measured every label anew (0.8 s of the 2.8 s of milk-a's report)."""
     w, h = fig.get_size_inches()
     fig.subplots_adjust(left=left / w, right=1.0 - right / w, bottom=bottom / h, top=1.0 - top / h, wspace=wspace,
                         hspace=hspace)
