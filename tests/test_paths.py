@@ -149,6 +149,25 @@ def test_the_final_fit_is_not_pulled_toward_its_anchor():
     assert abs(plain[1] - plain[0]) > bound, plain
 
 
+def test_the_noise_share_is_what_the_halves_noise_adds_to_the_normal_matrix():
+    # halves J +- E: their mean is J, its normal matrix J^T J; their cross product J^T J - E^T E. With J's columns
+    # orthonormal and E of norm 0.3 along the first, the noise's share is 0.3^2 there and none elsewhere; a
+    # column of zeros (a slope that vanishes, the blur at 0) is left out; scaling a column changes nothing.
+    from scatterscope.fit.uncertainty import noise_share
+    rng = np.random.default_rng(5)
+    q = np.linalg.qr(rng.normal(size=(300, 3)))[0]
+    noise = 0.3 * np.outer(q[:, 0], [1.0, 0.0, 0.0])
+    assert noise_share(q + noise, q - noise) == pytest.approx(0.09, abs=1e-12)
+    zero = np.zeros((300, 1))
+    scaled = np.hstack([q, zero]) * [1.0, 1e6, 1e-3, 1.0]
+    assert noise_share(scaled + np.hstack([noise, zero]), scaled - np.hstack([noise, zero])) == pytest.approx(0.09)
+    assert noise_share(q, q) == pytest.approx(0.0, abs=1e-12)
+    assert noise_share(q[:, [0, 0]], q[:, [0, 0]]) == 1.0  # two columns the same: J^T J singular, no share to tell
+    other = 0.2 * np.outer(rng.normal(size=300), rng.normal(size=3))  # any noise: the share is E^T E's, whitened
+    share = noise_share(q + other, q - other)
+    assert share == pytest.approx(np.linalg.eigvalsh(other.T @ other).max(), rel=1e-9)
+
+
 def test_a_step_past_the_blurs_bound_is_the_bounded_least_squares_step():
     # Noise-free halves (both the same): the step must be the least-squares step within the box, SciPy's lsq_linear;
     # clipped after the fact instead (the blur to 0, the others as if it had gone below), it is not.

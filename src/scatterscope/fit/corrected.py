@@ -13,7 +13,7 @@ from .jacobian import jacobian, slope_jacobian
 from .models import separated_components
 from .objective import Objective, data_points, relative_rms, scaled_residual
 from .parameters import NAMES, G, bounded
-from .uncertainty import inverse_normal, model_noise, residual_covariance
+from .uncertainty import inverse_normal, model_noise, noise_share, residual_covariance
 
 
 def fit_corrected(single, multiple, forward, start, *, blur=0.0, fit_blur=True, search_blur=False, search=None,
@@ -195,7 +195,7 @@ def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
     return theta, jac, res, (False, f"the misfit still fell by over {rtol:g} at the last of {steps} steps")
 
 
-def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(0.2, 0.1, 0.2)):
+def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=(1.0, 0.1), reach=(0.2, 0.1, 0.2), short=0.1):
     """Gauss-Newton on a model of reweighted paths, anchored anew at every step, from ``theta``.
 
     A model reweighted away from its anchor is noisier the farther it is,
@@ -207,15 +207,24 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(
     the photons, whose noises multiply but do not square, so it has no
     pull of its own. Its noise shows in ``(J_A^T r_B - J_B^T r_A) / 2``,
     which has the same spread and no signal. Steps are scaled to move at
-    most ``reach`` in ``(log sigma_t, albedo, g)``. The search ends with
-    a step taken from the last anchor without tracing again, once every
-    step is within ``tol`` of its parameter's standard error plus its noise
-    (a step that short, made from a gradient with no pull, needs no trace
-    of its own), or at the ``steps``-th anchor. Steps reaching a bound of
-    ``g`` or the blur are projected (``_halves_step``). A looser ``tol``
-    (0.5) stopped 1-px stripes far from their truth: where the model's
-    noise is large the steps are short (its noise inflates ``J^T J``) and
-    converge slowly.
+    most ``reach`` in ``(log sigma_t, albedo, g)``. Steps reaching a bound
+    of ``g`` or the blur are projected (``_halves_step``).
+
+    The search ends with a step taken from the last anchor without tracing
+    again, or at the ``steps``-th anchor. Every anchor traces the same
+    streams (one seed), so anchors near each other share their Monte Carlo
+    noise: the steps converge on one draw of the model, quadratically, as
+    Gauss-Newton does, and that draw's noise is what ``model_noise`` puts in
+    the intervals. But ``J^T J`` holds the model's noise, which shortens
+    every step by its share (``noise_share``). Where that share is at most
+    ``short`` in every direction, a step within ``tol[0]`` standard errors
+    in every parameter ends the search: it falls short by at most ``short``
+    of itself, and the step after it is quadratically smaller (on the Mitsuba
+    captures, after one of 0.5-0.9 standard errors, 0.001-0.05 of one).
+    Where the noise is larger (1-px stripes: the steps are short and
+    converge slowly), only a step within ``tol[1]`` of its standard error
+    plus its noise does (a looser 0.5 stopped 1-px stripes far from their
+    truth).
 
     Returns the parameters, the Jacobian and the residual (all the photons) at the last anchor, and
     ``(success, message)``.
@@ -230,16 +239,17 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=0.1, reach=(
         normal = inverse_normal(jac)
         step, noise = _halves_step(jac_a, res_a, jac_b, res_b, theta)
         spread = np.sqrt(np.diag(normal) * float(res @ res) / max(res.size - free, 1))
-        converged = bool(np.all(np.abs(step) <= tol * spread + np.abs(noise)))
+        full = noise_share(jac_a, jac_b) <= short
+        converged = bool(np.all(np.abs(step) <= (tol[0] * spread if full else tol[1] * spread + np.abs(noise))))
         last = count == steps or converged
         albedo = theta[1] / theta[0]
         moves = np.array([step[0] / theta[0], (step[1] - albedo * step[0]) / theta[0], step[2]])
         step *= min(1.0, *(r / max(abs(m), 1e-300) for r, m in zip(reach, moves)))
         theta = bounded(theta + np.append(step, [0.0] * (len(NAMES) - free)))
         if last:
-            return theta, jac, res, (converged, f"every step within {tol:g} of its standard error plus its noise at "
-                                     f"anchor {count}" if converged else f"stopped at anchor {steps}, the steps "
-                                     "still longer than the noise allows")
+            within = f"{tol[0]:g} of its standard error" if full else f"{tol[1]:g} of its standard error plus its noise"
+            return theta, jac, res, (converged, f"every step within {within} at anchor {count}" if converged else
+                                     f"stopped at anchor {steps}, the steps still longer than the noise allows")
 
 
 def _halves_step(jac_a, res_a, jac_b, res_b, theta):

@@ -27,6 +27,30 @@ def inverse_normal(jac):
         return scale[:, None] * np.linalg.pinv(scaled.T @ scaled) * scale[None, :]
 
 
+def noise_share(jac_a, jac_b):
+    """The largest share of ``J^T J`` that is the models' noise, over every direction, for the Jacobians of two
+    independent halves of a Monte Carlo model and their mean ``J``.
+
+    ``J^T J`` holds the noise (its expectation is the noise-free one plus
+    a quarter of each half's noise covariance); the halves' cross product
+    ``(J_A^T J_B + J_B^T J_A) / 2`` does not (their noises are
+    independent). The share is one less the least eigenvalue of the cross
+    product relative to ``J^T J`` (columns of zeros left out): a
+    Gauss-Newton step through ``J^T J`` falls short of its minimum by at
+    most that share. 1 where ``J^T J`` is singular.
+    """
+    mean = (jac_a + jac_b) / 2
+    norms = np.linalg.norm(mean, axis=0)
+    used = norms > 0
+    a, b, m = (j[:, used] / norms[used] for j in (jac_a, jac_b, mean))
+    try:
+        root = np.linalg.cholesky(m.T @ m)
+    except np.linalg.LinAlgError:
+        return 1.0
+    whitened = np.linalg.solve(root, np.linalg.solve(root, (a.T @ b + b.T @ a) / 2).T)
+    return float(1.0 - np.linalg.eigvalsh((whitened + whitened.T) / 2).min())
+
+
 def iid_covariance(jac, res, n_params):
     """``s^2 (J^T J)^-1`` with ``s^2`` the residual variance per degree of freedom."""
     dof = max(res.size - n_params, 1)
