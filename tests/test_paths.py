@@ -149,6 +149,24 @@ def test_the_final_fit_is_not_pulled_toward_its_anchor():
     assert abs(plain[1] - plain[0]) > bound, plain
 
 
+def test_the_final_fit_returns_the_residual_at_its_estimate():
+    # one anchor, so the step from it is the whole way from g = 0.2 to near the truth (0): the residual returned
+    # (for the intervals) must be the model's at the estimate, not at the anchor, whose misfit is larger
+    from scatterscope.fit import SlabCaptureModel, corrected, objective
+    patterns = [Pattern(2.0, 0.0, blur=0.3), Pattern(2.0, 2.0, blur=0.3)]
+    data = SlabCaptureModel(GEO, patterns, "fit", 10, SLAB, photons=400_000, seed=7)
+    single, multiple = data.separated(0.3, 0.27, 0.0, 0.3)
+    model = SlabCaptureModel(GEO, patterns, "fit", 10, SLAB, photons=200_000, seed=1)
+    target = objective.Objective(model, single, multiple, 0.3, block=4)
+    model.anchor(0.3, 0.2)
+    start = np.array([0.3, 0.27, 0.2, target.weigh_by_model(0.3, 0.27, 0.2, 0.3), 0.3])
+    theta, _, res, _ = corrected._anchored_gauss_newton(target, start, False, steps=1)
+    at_anchor, at_estimate = target.theta_residual(start), target.theta_residual(theta)
+    assert theta[2] < 0.15 and at_anchor @ at_anchor > 3 * (at_estimate @ at_estimate)  # measured 0.12; 6.5 times
+    # the linear step's residual is off the model's by its quadratic part only: measured 0.18 of the anchor's
+    assert np.linalg.norm(res - at_estimate) < 0.3 * np.linalg.norm(at_anchor - at_estimate)
+
+
 def test_the_noise_share_is_what_the_halves_noise_adds_to_the_normal_matrix():
     # halves J +- E: their mean is J, its normal matrix J^T J; their cross product J^T J - E^T E. With J's columns
     # orthonormal and E of norm 0.3 along the first, the noise's share is 0.3^2 there and none elsewhere; a

@@ -226,8 +226,8 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=(1.0, 0.1), 
     plus its noise does (a looser 0.5 stopped 1-px stripes far from their
     truth).
 
-    Returns the parameters, the Jacobian and the residual (all the photons) at the last anchor, and
-    ``(success, message)``.
+    Returns the parameters, the Jacobian (all the photons) at the last anchor, the residual at the parameters
+    (linearly from the anchor's, as the last step was taken) and ``(success, message)``.
     """
     forward, free = objective.forward, 5 if fit_blur else 4
     for count in range(1, steps + 1):
@@ -245,11 +245,13 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=(1.0, 0.1), 
         albedo = theta[1] / theta[0]
         moves = np.array([step[0] / theta[0], (step[1] - albedo * step[0]) / theta[0], step[2]])
         step *= min(1.0, *(r / max(abs(m), 1e-300) for r, m in zip(reach, moves)))
-        theta = bounded(theta + np.append(step, [0.0] * (len(NAMES) - free)))
+        moved = bounded(theta + np.append(step, [0.0] * (len(NAMES) - free)))
         if last:
+            res = res + jac @ (moved - theta)[:free]  # at the estimate: the step's own linear model
             within = f"{tol[0]:g} of its standard error" if full else f"{tol[1]:g} of its standard error plus its noise"
-            return theta, jac, res, (converged, f"every step within {within} at anchor {count}" if converged else
+            return moved, jac, res, (converged, f"every step within {within} at anchor {count}" if converged else
                                      f"stopped at anchor {steps}, the steps still longer than the noise allows")
+        theta = moved
 
 
 def _halves_step(jac_a, res_a, jac_b, res_b, theta):
