@@ -5,6 +5,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from scipy import linalg
 
 from .objective import weighted_residual
 
@@ -28,7 +29,7 @@ def inverse_normal(jac):
 
 
 def noise_share(jac_a, jac_b):
-    """The largest share of ``J^T J`` that is the models' noise, over every direction, for the Jacobians of two
+    """The largest share of ``J^T J`` that is the model's noise, over every direction, for the Jacobians of two
     independent halves of a Monte Carlo model and their mean ``J``.
 
     ``J^T J`` holds the noise (its expectation is the noise-free one plus
@@ -44,11 +45,10 @@ def noise_share(jac_a, jac_b):
     used = norms > 0
     a, b, m = (j[:, used] / norms[used] for j in (jac_a, jac_b, mean))
     try:
-        root = np.linalg.cholesky(m.T @ m)
-    except np.linalg.LinAlgError:
+        values = linalg.eigh((a.T @ b + b.T @ a) / 2, m.T @ m, eigvals_only=True)
+    except linalg.LinAlgError:
         return 1.0
-    whitened = np.linalg.solve(root, np.linalg.solve(root, (a.T @ b + b.T @ a) / 2).T)
-    return float(1.0 - np.linalg.eigvalsh((whitened + whitened.T) / 2).min())
+    return float(1.0 - values.min())
 
 
 def iid_covariance(jac, res, n_params):
