@@ -90,11 +90,13 @@ class Objective:
         stripes, made of the multiple orders' noise) a block counts as
         little as it says. Returns that ``c``.
         """
-        c = self.at(sigma_t, sigma_s, g, blur)[0]
-        modelled = self.modelled(sigma_t, sigma_s, g, blur)
         spread = [None if v is None else np.array(v, float) for v in self.spread]
         batches = self.batch_modelled(sigma_t, sigma_s, g, blur)
+        # a linear separation's model is its batches' mean: one reweighting of the paths, not two
+        modelled = self.modelled(sigma_t, sigma_s, g, blur) if batches is None else [b.mean(axis=0) for b in batches]
+        c = scaled_residual(modelled, self.data, self.weights)[0]
         if batches is not None:  # the model's own noise: the variance of the mean of its batches
+            self.evaluations += 1
             noise = [c * c * np.var(b, axis=0, ddof=1) / len(b) for b in batches]
             spread = [n if v is None else v + n for v, n in zip(spread, noise)]
         self.weights = tuple(np.where(w > 0, fit_weights(c * np.asarray(m), v), 0.0)
