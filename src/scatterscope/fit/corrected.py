@@ -87,20 +87,24 @@ def _search(coarse, start, search_blur, moves=3, scan=False):
 
     A model of reweighted paths (with ``anchor``) is re-anchored where it
     ends until it ends ``near`` its anchor (at most ``moves`` times): the
-    reweighting's noise grows with the distance from the anchor. With
+    reweighting's noise grows with the distance from the anchor. It starts
+    on the paths the model holds where they are ``near`` the start. With
     ``scan`` (a blur nothing has measured) the search starts from
     ``_blur_scan``.
     """
     x = np.array([math.log(start.sigma_t), min(max(start.albedo, 1e-3), 1.0), float(np.clip(start.g, *G.start_range)),
                   coarse.blur])
     anchored = hasattr(coarse.forward, "anchor")
-    if scan:
-        if anchored:
-            coarse.forward.anchor(math.exp(x[0]), x[2])
-        x[1], x[3] = _blur_scan(coarse, math.exp(x[0]), x[2])
-    for _ in range(moves if anchored else 1):
+
+    def anchor(x):  # paths near x are kept: the naive fit's last trace is within its tolerance of the start
         if anchored and not coarse.forward.near(math.exp(x[0]), x[2]):
             coarse.forward.anchor(math.exp(x[0]), x[2])
+
+    if scan:
+        anchor(x)
+        x[1], x[3] = _blur_scan(coarse, math.exp(x[0]), x[2])
+    for _ in range(moves if anchored else 1):
+        anchor(x)
         x = _trust_region_search(coarse, x, search_blur)
         if not anchored or coarse.forward.near(math.exp(x[0]), x[2]):
             break

@@ -83,9 +83,9 @@ class SlabCaptureModel(CaptureModel):
     every pattern image at any ``(sigma_t, g, blur)`` is then those paths
     reweighted, exactly smooth in all three, so the fit can take small
     difference steps and the optimiser sees no Monte Carlo jumps. Images
-    asked before an anchor is set anchor there. ``unit_images`` without an
-    anchor traces afresh each time, with the same seed (common random
-    numbers), for searches too wide to reweight (the naive fit's ``g``).
+    asked before an anchor is set anchor there. ``unit_halves`` anchors
+    anew at every call, with the same seed (common random numbers), for
+    searches too wide to reweight (the naive fit's ``g``).
     Orders beyond ``TAIL[0]`` are traced with ``TAIL[1]`` of the photons
     (``render_slab``'s ``tail``).
     """
@@ -140,12 +140,10 @@ class SlabCaptureModel(CaptureModel):
         return self.geometry.embed(b.unit_images)
 
     def unit_halves(self, sigma_t, g):
-        """Traced afresh, as ``unit_images`` without an anchor, its batches in two halves."""
-        self.renders += 1
-        b = render_slab(Medium(sigma_t, 1.0, g), self.geometry, slab=self.slab, bounces=self.bounces,
-                        photons=self.photons, seed=self.seed, tail=self.TAIL, keep_batches=True)
-        middle = len(b.batch_images) // 2
-        return self.geometry.embed(np.stack([b.batch_images[:middle].mean(axis=0), b.batch_images[middle:].mean(axis=0)]))
+        """Traced afresh at ``(sigma_t, g)``, the model anchored there (the same seed: common random numbers), its
+        batches in two halves; a search starting near the last of them keeps its paths (``near``)."""
+        self.anchor(sigma_t, g)
+        return self._images(sigma_t, g, None, halves=True)[:, 0]
 
     def _render_patterns(self, sigma_t, g, blur):
         return self._images(sigma_t, g, blur)
