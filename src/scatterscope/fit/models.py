@@ -84,8 +84,8 @@ class SlabCaptureModel(CaptureModel):
     reweighted, exactly smooth in all three, so the fit can take small
     difference steps and the optimiser sees no Monte Carlo jumps. Images
     asked before an anchor is set anchor there. ``unit_halves`` anchors
-    anew at every call, with the same seed (common random numbers), for
-    searches too wide to reweight (the naive fit's ``g``).
+    anew wherever it is asked a step away, with the same seed (common
+    random numbers), for searches too wide to reweight (the naive fit's ``g``).
     Orders beyond ``TAIL[0]`` are traced with ``TAIL[1]`` of the photons
     (``render_slab``'s ``tail``).
     """
@@ -139,10 +139,13 @@ class SlabCaptureModel(CaptureModel):
                         photons=self.photons, seed=self.seed, tail=self.TAIL)
         return self.geometry.embed(b.unit_images)
 
-    def unit_halves(self, sigma_t, g):
-        """Traced afresh at ``(sigma_t, g)``, the model anchored there (the same seed: common random numbers), its
-        batches in two halves; a search starting near the last of them keeps its paths (``near``)."""
-        self.anchor(sigma_t, g)
+    def unit_halves(self, sigma_t, g, reach=0.01):
+        """Its batches in two halves, the model anchored anew at ``(sigma_t, g)`` (the same seed: common random
+        numbers) unless its paths lie within ``reach`` of it (``near``): the reweighting's loss of effective photons
+        grows as the square of the distance, 6-17 % at 0.05, so under 1 % there (the naive fit's last steps). A
+        search starting near the last anchor keeps its paths."""
+        if not self.near(sigma_t, g, tol=reach):
+            self.anchor(sigma_t, g)
         return self._images(sigma_t, g, None, halves=True)[:, 0]
 
     def _render_patterns(self, sigma_t, g, blur):
