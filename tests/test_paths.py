@@ -202,3 +202,35 @@ def test_a_step_past_the_blurs_bound_is_the_bounded_least_squares_step():
     assert step[4] == pytest.approx(-0.05) and np.all(noise == 0.0)
     free = np.linalg.lstsq(jac, -res, rcond=None)[0]
     assert free[4] < -0.05 and np.abs(free[:4] - bounded[:4]).max() > 0.01  # the clipped step's others are off
+
+
+
+def test_a_search_round_to_be_anchored_anew_stops_where_it_settles():
+    # A curved valley (albedo = g^2) that trf walks down in many steps: with ``away`` holding, a round ends at the
+    # first iteration that moved each parameter by at most 0.01 (``away`` asked then only), near the minimum but
+    # with fewer evaluations; where ``away`` never holds, or without it, it goes on to the minimum.
+    from types import SimpleNamespace
+
+    from scatterscope.fit.corrected import _trust_region_search
+
+    class Valley:
+        forward = SimpleNamespace(patterns=[Pattern(4.0, 0.0)], estimator="fit")
+        evaluations = 0
+
+        def at(self, sigma_t, sigma_s, g, blur):
+            self.evaluations += 1
+            return 1.0, np.array([sigma_t - 0.6, 10.0 * (sigma_s / sigma_t - g * g), 0.5 - g])
+
+    def search(away=None):
+        objective = Valley()
+        return _trust_region_search(objective, np.array([np.log(0.2), 0.9, -0.5, 0.0]), False, away), objective
+
+    asked, never = [], []
+    (full, whole), (held, kept) = search(), search(lambda v: never.append(v) and False)
+    (settled, short) = search(lambda v: asked.append(v.copy()) or True)
+    minimum = np.array([np.log(0.6), 0.25, 0.5])
+    np.testing.assert_allclose(full[:3], minimum, atol=1e-4)
+    np.testing.assert_array_equal(held, full)
+    assert len(never) >= 1 and kept.evaluations == whole.evaluations
+    assert len(asked) == 1 and np.array_equal(settled, asked[0])
+    assert np.abs(settled[:3] - minimum).max() <= 0.01 and short.evaluations < whole.evaluations  # measured 70, 78

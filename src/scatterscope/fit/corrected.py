@@ -88,7 +88,10 @@ def _search(coarse, start, search_blur, moves=3, scan=False):
     A model of reweighted paths (with ``anchor``) is re-anchored where it
     ends until it ends ``near`` its anchor (at most ``moves`` times): the
     reweighting's noise grows with the distance from the anchor. It starts
-    on the paths the model holds where they are ``near`` the start. With
+    on the paths the model holds where they are ``near`` the start. A round
+    that will be followed by another (away from its anchor) stops where it
+    settles (``_trust_region_search``'s ``away``): its last, short steps
+    there would be taken again from the new anchor. With
     ``scan`` (a blur nothing has measured) the search starts from
     ``_blur_scan``.
     """
@@ -103,10 +106,14 @@ def _search(coarse, start, search_blur, moves=3, scan=False):
     if scan:
         anchor(x)
         x[1], x[3] = _blur_scan(coarse, math.exp(x[0]), x[2])
-    for _ in range(moves if anchored else 1):
+    def away(v):
+        return not coarse.forward.near(math.exp(v[0]), v[2])
+
+    rounds = moves if anchored else 1
+    for left in range(rounds - 1, -1, -1):
         anchor(x)
-        x = _trust_region_search(coarse, x, search_blur)
-        if not anchored or coarse.forward.near(math.exp(x[0]), x[2]):
+        x = _trust_region_search(coarse, x, search_blur, away if left else None)
+        if not anchored or not away(x):
             break
     return math.exp(x[0]), math.exp(x[0]) * float(x[1]), float(x[2]), float(x[3])
 
@@ -131,13 +138,22 @@ def _blur_scan(objective, sigma_t, g, count=6):
     return best[1], best[2]
 
 
-def _trust_region_search(objective, x, fit_blur):
+def _trust_region_search(objective, x, fit_blur, away=None):
     """``x = (log sigma_t, albedo, g, blur)`` minimising the objective's residual (``blur`` held unless ``fit_blur``).
 
     Its tolerances are a search's (1e-4 of the misfit): the Gauss-Newton steps on the final model refine.
+    With ``away``, a predicate of ``x``, it stops at the first iteration where ``away`` holds that moved each
+    parameter by at most its ``x_scale`` (0.01 in ``log sigma_t``, albedo and ``g``, 0.1 px of blur).
     """
     free = 4 if fit_blur else 3
     top = max(objective.forward.patterns[0].width, x[3] + 1e-6)
+    scales = np.array([0.01, 0.01, 0.01, 0.1][:free])
+    last = [x[:free]]
+
+    def settled(v):  # trf's callback: each iteration's x
+        moved, last[0] = np.abs(v - last[0]), v
+        if away is not None and np.all(moved <= scales) and away(np.concatenate([v, x[free:]])):
+            raise StopIteration
 
     def theta(v):
         sigma_t = math.exp(v[0])
@@ -172,8 +188,8 @@ def _trust_region_search(objective, x, fit_blur):
 
     result = optimize.least_squares(residual, x[:free], jac=exact if slopes else "2-point",
                                     bounds=([-np.inf, 1e-6, G.lower, 0.0][:free], [np.inf, 1.0, G.upper, top][:free]),
-                                    diff_step=1e-4, x_scale=[0.01, 0.01, 0.01, 0.1][:free], xtol=1e-4, ftol=1e-4,
-                                    max_nfev=60)
+                                    diff_step=1e-4, x_scale=scales, xtol=1e-4, ftol=1e-4, max_nfev=60,
+                                    callback=settled)
     return np.concatenate([result.x, x[free:]])
 
 
