@@ -99,21 +99,20 @@ def _search(coarse, start, search_blur, moves=3, scan=False):
                   coarse.blur])
     anchored = hasattr(coarse.forward, "anchor")
 
-    def anchor(x):  # paths near x are kept: the naive fit's last trace is within its tolerance of the start
-        if anchored and not coarse.forward.near(math.exp(x[0]), x[2]):
-            coarse.forward.anchor(math.exp(x[0]), x[2])
+    def away(v):  # from the model's paths (the naive fit's last trace is within its tolerance of the start)
+        return anchored and not coarse.forward.near(math.exp(v[0]), v[2])
+
+    def anchor(v):
+        if away(v):
+            coarse.forward.anchor(math.exp(v[0]), v[2])
 
     if scan:
         anchor(x)
         x[1], x[3] = _blur_scan(coarse, math.exp(x[0]), x[2])
-    def away(v):
-        return not coarse.forward.near(math.exp(v[0]), v[2])
-
-    rounds = moves if anchored else 1
-    for left in range(rounds - 1, -1, -1):
+    for left in reversed(range(moves if anchored else 1)):
         anchor(x)
         x = _trust_region_search(coarse, x, search_blur, away if left else None)
-        if not anchored or not away(x):
+        if not away(x):
             break
     return math.exp(x[0]), math.exp(x[0]) * float(x[1]), float(x[2]), float(x[3])
 
