@@ -234,3 +234,28 @@ def test_a_search_round_to_be_anchored_anew_stops_where_it_settles():
     assert len(never) >= 1 and kept.evaluations == whole.evaluations
     assert len(asked) == 1 and np.array_equal(settled, asked[0])
     assert np.abs(settled[:3] - minimum).max() <= 0.01 and short.evaluations < whole.evaluations  # measured 70, 78
+
+
+def test_the_naive_fits_halves_reweight_the_last_trace_within_its_reach():
+    # unit_halves traces where it is asked unless the model's paths lie within 0.01 of the point (the naive fit's
+    # last Brent steps): there it reweights them to the asked g, not the anchor's. Per-order sums of the halves then
+    # match a fresh trace with the same seed to the common random numbers' 0.14-0.19 % (measured over 4 seeds), where
+    # another seed differs by 3.5-6.7 %.
+    from scatterscope.fit import SlabCaptureModel
+
+    def model(seed=0):
+        return SlabCaptureModel(GEO, [Pattern(4.0, 0.0), Pattern(4.0, 4.0)], "fit", 8, SLAB, photons=40_000, seed=seed)
+
+    def totals(halves):
+        return halves[:, 1:].sum(axis=(0, 2, 3))
+
+    m = model()
+    m.unit_halves(0.25, 0.4)
+    near = m.unit_halves(0.25, 0.405)
+    assert m.renders == 1 and (m.paths.sigma_t, m.paths.g) == (0.25, 0.4)
+    np.testing.assert_array_equal(near, GEO.embed(m.paths.unit_images(0.25, 0.405, [None], halves=True)[:, 0]))
+    fresh, other = model().unit_halves(0.25, 0.405), model(seed=10).unit_halves(0.25, 0.405)
+    assert np.abs(totals(near) / totals(fresh) - 1).max() < 0.005
+    assert np.abs(totals(other) / totals(fresh) - 1).max() > 0.02
+    m.unit_halves(0.25, 0.42)
+    assert m.renders == 2 and m.paths.g == 0.42
