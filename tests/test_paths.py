@@ -259,3 +259,24 @@ def test_the_naive_fits_halves_reweight_the_last_trace_within_its_reach():
     assert np.abs(totals(other) / totals(fresh) - 1).max() > 0.02
     m.unit_halves(0.25, 0.42)
     assert m.renders == 2 and m.paths.g == 0.42
+
+
+def test_a_blur_fitted_to_its_bound_is_held_for_the_intervals():
+    # A blur column a hair above zero and correlated with sigma_s (the paths anchored at 0.0026 px): held, the
+    # intervals are those of the four other parameters alone and the blur's variance is 0, as where it was anchored
+    # at 0; left free, its tiny column's variance leaks into sigma_s (here 97 times its variance).
+    from scatterscope.fit.corrected import held_at_bound
+    from scatterscope.fit.uncertainty import residual_covariance
+
+    rng = np.random.default_rng(5)
+    jac = rng.normal(size=(300, 5))
+    jac[:, 4] = 0.01 * jac[:, 1] + 1e-3 * rng.normal(size=300)
+    res = rng.normal(size=300)
+    shapes = [(15, 20)]
+    held = residual_covariance(held_at_bound(jac, np.array([0.3, 0.2, 0.4, 1.0, 0.0])), res, shapes)
+    dof = (300 - 4) / (300 - 5)  # the held column still counts as a parameter, as where its slope is exactly 0
+    np.testing.assert_allclose(held[:4, :4], dof * residual_covariance(jac[:, :4], res, shapes), rtol=1e-9)
+    assert held[4, 4] == 0.0
+    free = residual_covariance(jac, res, shapes)
+    assert free[1, 1] > 5 * held[1, 1]
+    np.testing.assert_array_equal(held_at_bound(jac, np.array([0.3, 0.2, 0.4, 1.0, 0.05])), jac)

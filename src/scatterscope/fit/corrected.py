@@ -72,6 +72,7 @@ def fit_corrected(single, multiple, forward, start, *, blur=0.0, fit_blur=True, 
     else:  # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
         theta, jac, res, ending = _gauss_newton(fine, theta, fit_blur, steps=0 if forward is search else 3)
         method = "trust-region search (SciPy least_squares, trf), then Gauss-Newton"
+    jac = held_at_bound(jac, theta)
     cov = np.full((len(NAMES),) * 2, np.nan)
     cov[:jac.shape[1], :jac.shape[1]] = residual_covariance(jac, res, fine.shapes)
     noise = model_noise(fine, theta, jac)
@@ -80,6 +81,22 @@ def fit_corrected(single, multiple, forward, start, *, blur=0.0, fit_blur=True, 
     return Estimate(*(float(v) for v in theta[:4]), relative_rms(res, fine), forward.bounces, float(theta[4]), cov,
                     method=method, success=ending[0], message=ending[1], nfev=coarse.evaluations + fine.evaluations,
                     ndata=data_points(fine), nvarys=jac.shape[1], chisqr=float(res @ res))
+
+
+def held_at_bound(jac, theta):
+    """The Jacobian for the intervals: a blur fitted to its bound at 0 is held there (its column zeroed).
+
+    The images move with the square of a small blur, so its column is zero
+    where the paths were anchored at blur 0 and tiny, not zero, where they
+    were anchored a hair above it (milk-sine's first anchor at 0.0026 px):
+    there that column's huge variance leaked into the others through their
+    correlations and widened the albedo's interval 3.4 times, g's 1.9.
+    """
+    if jac.shape[1] < len(NAMES) or theta[4] > 0.0:
+        return jac
+    held = jac.copy()
+    held[:, 4] = 0.0
+    return held
 
 
 def _search(coarse, start, search_blur, moves=3, scan=False):
