@@ -92,10 +92,11 @@ def held_at_bound(jac, theta):
     there that column's huge variance leaked into the others through their
     correlations and widened the albedo's interval 3.4 times, g's 1.9.
     """
-    if jac.shape[1] < len(NAMES) or theta[4] > 0.0:
+    blur = NAMES.index("blur")
+    if jac.shape[1] <= blur or theta[blur] > 0.0:
         return jac
     held = jac.copy()
-    held[:, 4] = 0.0
+    held[:, blur] = 0.0
     return held
 
 
@@ -164,11 +165,12 @@ def _trust_region_search(objective, x, fit_blur, away=None):
     free = 4 if fit_blur else 3
     top = max(objective.forward.patterns[0].width, x[3] + 1e-6)
     scales = np.array([0.01, 0.01, 0.01, 0.1][:free])
-    last = [x[:free]]
+    last = x[:free]
 
     def settled(v):  # trf's callback: each iteration's x
-        moved, last[0] = np.abs(v - last[0]), v
-        if away is not None and np.all(moved <= scales) and away(np.concatenate([v, x[free:]])):
+        nonlocal last
+        moved, last = np.abs(v - last), v
+        if np.all(moved <= scales) and away(np.concatenate([v, x[free:]])):
             raise StopIteration
 
     def theta(v):
@@ -205,7 +207,7 @@ def _trust_region_search(objective, x, fit_blur, away=None):
     result = optimize.least_squares(residual, x[:free], jac=exact if slopes else "2-point",
                                     bounds=([-np.inf, 1e-6, G.lower, 0.0][:free], [np.inf, 1.0, G.upper, top][:free]),
                                     diff_step=1e-4, x_scale=scales, xtol=1e-4, ftol=1e-4, max_nfev=60,
-                                    callback=settled)
+                                    callback=None if away is None else settled)
     return np.concatenate([result.x, x[free:]])
 
 
