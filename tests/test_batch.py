@@ -38,25 +38,34 @@ def captures(tmp_path_factory):
     return folders[:3] + [bad] + folders[3:]
 
 
-def _h5_difference(a, b):
-    """Which datasets and attributes of two HDF5 files differ (for a failure's message)."""
-    if a.suffix != ".h5":
-        return a.name
+def _same(x, y):
+    x, y = np.asarray(x), np.asarray(y)
+    return x.dtype == y.dtype and np.array_equal(x, y, equal_nan=x.dtype.kind in "fc")
+
+
+def h5_differences(a, b):
+    """What differs between two HDF5 files' contents: names, dtypes, values (NaN equal to NaN) and attributes.
+
+    Their bytes are no test: HDF5 may write uninitialised memory into a file's unused metadata space, so the same
+    data written twice can differ in a few bytes (rhdf5 issue 51: 1000 writes of one array, 5 checksums)."""
     import h5py
 
     found = []
     with h5py.File(a) as fa, h5py.File(b) as fb:
-        def visit(name, item):
-            other = fb.get(name)
+        def visit(name, item, other):
             if other is None:
                 found.append(f"{name} missing")
                 return
-            if isinstance(item, h5py.Dataset) and not np.array_equal(item[()], other[()]):
-                found.append(f"{name}: max difference {np.max(np.abs(item[()] - other[()]))}")
-            found.extend(f"{name}.{k}: {v!r} != {other.attrs.get(k)!r}" for k, v in item.attrs.items()
-                         if not np.array_equal(v, other.attrs.get(k)))
-        fa.visititems(visit)
-    return f"{a.name}: " + ("; ".join(found) or "the same values, other bytes")
+            if isinstance(item, h5py.Dataset) and not _same(item[()], other[()]):
+                found.append(f"{name}: {item.dtype} {item.shape} != {other.dtype} {other.shape} or other values")
+            keys = sorted(set(item.attrs) | set(other.attrs))
+            found.extend(f"{name}.{k} differs" for k in keys if k not in item.attrs or k not in other.attrs
+                         or not _same(item.attrs[k], other.attrs[k]))
+
+        visit("/", fa, fb)
+        fa.visititems(lambda name, item: visit(name, item, fb.get(name)))
+        fb.visititems(lambda name, item: None if name in fa else found.append(f"{name} missing"))
+    return found
 
 
 def without_timings(record):
@@ -85,8 +94,9 @@ def test_a_local_cluster_gives_what_analyze_gives_alone_and_a_bad_capture_fails_
     alone = tmp_path / "alone"
     assert main(["analyze", str(first), "--no-report", "--out", str(alone)]) == 0
     assert sorted(p.name for p in alone.rglob("*")) == sorted(p.name for p in (out / first.name).rglob("*"))
-    for name in ("single.tiff", "bounce_3.tiff", "viewer.h5"):
-        assert (alone / name).read_bytes() == (out / first.name / name).read_bytes(), _h5_difference(alone / name, out / first.name / name)
+    for name in ("single.tiff", "bounce_3.tiff"):
+        assert (alone / name).read_bytes() == (out / first.name / name).read_bytes(), name
+    assert h5_differences(alone / "viewer.h5", out / first.name / "viewer.h5") == []
     for cap in (captures[0], captures[1], captures[5]):  # the first, the second and the last of the good ones
         ours = json.loads((out / cap.name / "result.json").read_text())
         if cap == first:
