@@ -68,7 +68,8 @@ def run(case, folder, size):
         return {"case": name, "status": f"analyze exit {code}", "seconds": seconds}
     channel = json.loads(text)["channels"][0]
     truth = {"sigma_t": sigma_t, "albedo": albedo, "g": g}
-    row = {"case": name, "status": "done", "seconds": seconds, "at_bound": channel.get("at_bound", [])}
+    row = {"case": name, "status": "done", "seconds": seconds, "at_bound": channel.get("at_bound", []),
+           "fit": channel["fit"]["message"], "evaluations": channel["fit"]["nfev"]}
     for p in PARAMETERS:
         lo, hi = channel["intervals_95"][p]
         row[p] = {"truth": truth[p], "estimate": channel[p], "interval": [lo, hi], "inside": lo <= truth[p] <= hi,
