@@ -273,10 +273,9 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=(1.0, 0.1), 
     parameters (linearly from there, as the step was taken) and ``(success, message)``.
     """
     forward, free = objective.forward, 5 if fit_blur else 4
-    anchors, full = set(), False
+    traced, full = forward.renders, False
     for count in range(1, steps + 1):
         forward.anchor(theta[0], theta[2], reach=forward.REACH if full else 0.0)
-        anchors.add((forward.paths.sigma_t, forward.paths.g))
         halves = forward.pattern_slopes(theta[0], theta[2], theta[4], halves=True)
         objective.evaluations += 1
         (jac_a, res_a), (jac_b, res_b) = (slope_jacobian(objective, theta, fit_blur, h) for h in halves)
@@ -294,9 +293,9 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=(1.0, 0.1), 
         if last:
             res = res + jac @ (moved - theta)[:free]  # at the estimate: the step's own linear model
             within = f"{tol[0]:g} of its standard error" if full else f"{tol[1]:g} of its standard error plus its noise"
-            on = f"on {len(anchors)} trace(s)"
-            return moved, jac, res, (converged, f"every step within {within} at step {count}, {on}" if converged
-                                     else f"stopped at step {steps}, {on}, the steps still longer than the noise allows")
+            anchors = f"{forward.renders - traced} new anchor(s)"
+            return moved, jac, res, (converged, f"every step within {within} at step {count}, {anchors}" if converged
+                                     else f"stopped at step {steps}, {anchors}, the steps still longer than the noise allows")
         theta = moved
 
 
