@@ -237,8 +237,8 @@ def test_a_search_round_to_be_anchored_anew_stops_where_it_settles():
 
 
 def test_the_naive_fits_halves_reweight_the_last_trace_within_its_reach():
-    # unit_halves traces where it is asked unless the model's paths lie within its REACH, 0.02, of the point (the
-    # naive fit's last Brent steps): there it reweights them to the asked g, not the anchor's. Per-order sums of the halves then
+    # unit_halves traces where it is asked unless the model's paths lie within 0.01 of the point (the naive fit's
+    # last Brent steps): there it reweights them to the asked g, not the anchor's. Per-order sums of the halves then
     # match a fresh trace with the same seed to the common random numbers' 0.14-0.19 % (measured over 4 seeds), where
     # another seed differs by 3.5-6.7 %.
     from scatterscope.fit import SlabCaptureModel
@@ -257,10 +257,8 @@ def test_the_naive_fits_halves_reweight_the_last_trace_within_its_reach():
     fresh, other = model().unit_halves(0.25, 0.405), model(seed=10).unit_halves(0.25, 0.405)
     assert np.abs(totals(near) / totals(fresh) - 1).max() < 0.005
     assert np.abs(totals(other) / totals(fresh) - 1).max() > 0.02
-    m.unit_halves(0.25, 0.415)
-    assert m.renders == 1
-    m.unit_halves(0.25, 0.425)
-    assert m.renders == 2 and m.paths.g == 0.425
+    m.unit_halves(0.25, 0.42)
+    assert m.renders == 2 and m.paths.g == 0.42
 
 
 def test_a_blur_fitted_to_its_bound_is_held_for_the_intervals():
@@ -282,32 +280,3 @@ def test_a_blur_fitted_to_its_bound_is_held_for_the_intervals():
     free = residual_covariance(jac, res, shapes)
     assert free[1, 1] > 5 * held[1, 1]
     np.testing.assert_array_equal(held_at_bound(jac, np.array([0.3, 0.2, 0.4, 1.0, 0.05])), jac)
-
-
-def test_the_final_fits_steps_with_little_noise_reuse_paths_within_their_reach():
-    # 4-px stripes on 1e6 photons: the halves' noise share is small, the steps near full Gauss-Newton steps. Started
-    # 0.03 from the truth in g, the first step is traced where it ends (beyond REACH), the next taken on those paths
-    # reweighted: one trace fewer than tracing at every step, the estimate within a quarter of a standard error of
-    # it (measured 0.05-0.08; 0.21-0.26 on 6e5 photons, where the two draws' noise is larger) and both near the
-    # truth (measured 0.02-0.47 standard errors)
-    from scatterscope.fit import SlabCaptureModel, corrected, objective, uncertainty
-    patterns = [Pattern(4.0, float(k), blur=0.3) for k in range(0, 8, 2)]
-    truth = np.array([0.3, 0.24, 0.3])
-    data = SlabCaptureModel(GEO, patterns, "fit", 10, SLAB, photons=1_600_000, seed=7)
-    single, multiple = data.separated(*truth, 0.3)
-    fits = []
-    for reach in (SlabCaptureModel.REACH, 0.0):
-        model = SlabCaptureModel(GEO, patterns, "fit", 10, SLAB, photons=1_000_000, seed=1)
-        model.REACH = reach
-        target = objective.Objective(model, single, multiple, 0.3, block=4)
-        start = (0.303, 0.24, 0.27)
-        model.anchor(start[0], start[2])
-        theta = np.array([*start, target.weigh_by_model(*start, 0.3), 0.3])
-        theta, jac, res, (converged, message) = corrected._anchored_gauss_newton(target, theta, False)
-        cov = uncertainty.model_noise(target, theta, jac) + uncertainty.residual_covariance(jac, res, target.shapes)
-        fits.append((model.renders, theta[:3], np.sqrt(np.diag(cov))[:3]))
-        assert converged and "within 1 of its standard error" in message, message  # the steps had little noise
-    (reused, near, se), (traced, anew, _) = fits
-    assert reused == traced - 1 == 2, (reused, traced)
-    assert np.all(np.abs(near - anew) < 0.25 * se), (near - anew) / se
-    assert np.all(np.abs(near - truth) < 2 * se) and np.all(np.abs(anew - truth) < 2 * se)

@@ -234,31 +234,26 @@ def _gauss_newton(objective, theta, fit_blur, steps=3, rtol=1e-3):
 
 
 def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=(1.0, 0.1), reach=(0.2, 0.1, 0.2), short=0.1):
-    """Gauss-Newton on a model of reweighted paths from ``theta``, anchored anew where a step leaves their reach.
+    """Gauss-Newton on a model of reweighted paths, anchored anew at every step, from ``theta``.
 
     A model reweighted away from its anchor is noisier the farther it is,
     and a least-squares misfit, which holds the model's noise squared,
     pulls the estimate back toward the anchor (for 1-px stripes at
     ``g = 0`` it followed the anchor half-way: anchored at ``g`` 0.4 the
-    fit ended at 0.21). Here each step is taken with the gradient
-    ``(J_A^T r_B + J_B^T r_A) / 2`` of two independent halves of the
-    photons, whose noises multiply but do not square, so it has no pull of
-    its own, wherever they are anchored. Its noise shows in
-    ``(J_A^T r_B - J_B^T r_A) / 2``, which has the same spread and no
-    signal. Where the last step was taken with little noise (below) and
-    ends within the model's ``REACH`` of its anchor, the next is taken from
-    the same paths reweighted (they lose 1-3 % of their effective photons
-    there, and save a trace); elsewhere the paths are traced anew where it
-    ends. Steps are scaled to move at most ``reach`` in
-    ``(log sigma_t, albedo, g)``. Steps reaching a bound of ``g`` or the
-    blur are projected (``_halves_step``).
+    fit ended at 0.21). Here each step is taken at the anchor, with the
+    gradient ``(J_A^T r_B + J_B^T r_A) / 2`` of two independent halves of
+    the photons, whose noises multiply but do not square, so it has no
+    pull of its own. Its noise shows in ``(J_A^T r_B - J_B^T r_A) / 2``,
+    which has the same spread and no signal. Steps are scaled to move at
+    most ``reach`` in ``(log sigma_t, albedo, g)``. Steps reaching a bound
+    of ``g`` or the blur are projected (``_halves_step``).
 
-    The search ends with a step taken without evaluating again, or at the
-    ``steps``-th step. Every anchor traces the same streams (one seed), so
-    anchors near each other share their Monte Carlo noise: the steps
-    converge on one draw of the model, quadratically, as Gauss-Newton
-    does, and that draw's noise is what ``model_noise`` puts in the
-    intervals. But ``J^T J`` holds the model's noise, which shortens
+    The search ends with a step taken from the last anchor without tracing
+    again, or at the ``steps``-th anchor. Every anchor traces the same
+    streams (one seed), so anchors near each other share their Monte Carlo
+    noise: the steps converge on one draw of the model, quadratically, as
+    Gauss-Newton does, and that draw's noise is what ``model_noise`` puts in
+    the intervals. But ``J^T J`` holds the model's noise, which shortens
     every step by its share (``noise_share``). Where that share is at most
     ``short`` in every direction, a step within ``tol[0]`` standard errors
     in every parameter ends the search: it falls short by at most ``short``
@@ -269,13 +264,12 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=(1.0, 0.1), 
     plus its noise does (a looser 0.5 stopped 1-px stripes far from their
     truth).
 
-    Returns the parameters, the Jacobian (all the photons) where the last step was taken, the residual at the
-    parameters (linearly from there, as the step was taken) and ``(success, message)``.
+    Returns the parameters, the Jacobian (all the photons) at the last anchor, the residual at the parameters
+    (linearly from the anchor's, as the last step was taken) and ``(success, message)``.
     """
     forward, free = objective.forward, 5 if fit_blur else 4
-    traced, full = forward.renders, False
     for count in range(1, steps + 1):
-        forward.anchor(theta[0], theta[2], reach=forward.REACH if full else 0.0)
+        forward.anchor(theta[0], theta[2])
         halves = forward.pattern_slopes(theta[0], theta[2], theta[4], halves=True)
         objective.evaluations += 1
         (jac_a, res_a), (jac_b, res_b) = (slope_jacobian(objective, theta, fit_blur, h) for h in halves)
@@ -293,9 +287,8 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=(1.0, 0.1), 
         if last:
             res = res + jac @ (moved - theta)[:free]  # at the estimate: the step's own linear model
             within = f"{tol[0]:g} of its standard error" if full else f"{tol[1]:g} of its standard error plus its noise"
-            anchors = f"{forward.renders - traced} new anchor(s)"
-            return moved, jac, res, (converged, f"every step within {within} at step {count}, {anchors}" if converged
-                                     else f"stopped at step {steps}, {anchors}, the steps still longer than the noise allows")
+            return moved, jac, res, (converged, f"every step within {within} at anchor {count}" if converged else
+                                     f"stopped at anchor {steps}, the steps still longer than the noise allows")
         theta = moved
 
 

@@ -95,22 +95,16 @@ class SlabCaptureModel(CaptureModel):
     # on the search's few photons it came out 0.045-0.05 px for sharp stripes and biased the albedo by -0.014
     search_blur = True
     TAIL = (6, 0.125)
-    # the distance (``near``) within which paths are reweighted rather than traced anew: the reweighting's loss of
-    # effective photons grows as its square, 6-17 % at 0.05 in g, so 1-3 % there (the model's noise in an interval
-    # grows by half that)
-    REACH = 0.02
 
     def __init__(self, geometry, patterns, estimator, bounces, slab, photons=1_000_000, seed=0):
         super().__init__(geometry, patterns, estimator, bounces)
         self.slab, self.photons, self.seed = slab, int(photons), int(seed)
         self.paths = None
 
-    def anchor(self, sigma_t, g, reach=0.0):
+    def anchor(self, sigma_t, g):
         """Trace the photons at ``(sigma_t, g)`` (1/px); later images are reweighted from them. Where the
-        paths are anchored already, or within ``reach`` of it (``near``), they are kept: the same seed would
-        trace the same ones, and near them the reweighting loses little (``REACH``)."""
-        if self.paths is not None and ((self.paths.sigma_t, self.paths.g) == (float(sigma_t), float(g))
-                                       or self.near(sigma_t, g, tol=reach)):
+        paths are anchored already they are kept: the same seed would trace the same ones."""
+        if self.paths is not None and (self.paths.sigma_t, self.paths.g) == (float(sigma_t), float(g)):
             return
         self.paths = trace_paths(Medium(sigma_t, 1.0, g), self.geometry, slab=self.slab, bounces=self.bounces,
                                  photons=self.photons, seed=self.seed, tail=self.TAIL)
@@ -145,11 +139,13 @@ class SlabCaptureModel(CaptureModel):
                         photons=self.photons, seed=self.seed, tail=self.TAIL)
         return self.geometry.embed(b.unit_images)
 
-    def unit_halves(self, sigma_t, g):
+    def unit_halves(self, sigma_t, g, reach=0.01):
         """Its batches in two halves, the model anchored anew at ``(sigma_t, g)`` (the same seed: common random
-        numbers) unless its paths lie within ``REACH`` of it (the naive fit's last steps). A search starting near
-        the last anchor keeps its paths."""
-        self.anchor(sigma_t, g, reach=self.REACH)
+        numbers) unless its paths lie within ``reach`` of it (``near``): the reweighting's loss of effective photons
+        grows as the square of the distance, 6-17 % at 0.05, so under 1 % there (the naive fit's last steps). A
+        search starting near the last anchor keeps its paths."""
+        if not self.near(sigma_t, g, tol=reach):
+            self.anchor(sigma_t, g)
         return self._images(sigma_t, g, None, halves=True)[:, 0]
 
     def _render_patterns(self, sigma_t, g, blur):
