@@ -204,7 +204,6 @@ def test_a_step_past_the_blurs_bound_is_the_bounded_least_squares_step():
     assert free[4] < -0.05 and np.abs(free[:4] - bounded[:4]).max() > 0.01  # the clipped step's others are off
 
 
-
 def test_a_search_round_to_be_anchored_anew_stops_where_it_settles():
     # A curved valley (albedo = g^2) that trf walks down in many steps: with ``away`` holding, a round ends at the
     # first iteration that moved each parameter by at most 0.01 (``away`` asked then only), near the minimum but
