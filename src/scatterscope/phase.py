@@ -70,7 +70,8 @@ def henyey_greenstein(cos_theta, g):
 @njit(cache=True)
 def hg(mu, g):
     """Compiled ``henyey_greenstein`` of one cosine ``mu`` (travel directions), 1/sr."""
-    return (1.0 - g * g) / (4.0 * math.pi) / (1.0 + g * g - 2.0 * g * mu) ** 1.5
+    d = 1.0 + g * g - 2.0 * g * mu  # d * sqrt(d), not d ** 1.5: pow took a tenth of a trace
+    return (1.0 - g * g) / (4.0 * math.pi) / (d * math.sqrt(d))
 
 
 @njit(cache=True)

@@ -97,18 +97,20 @@ def fly(px, py, pz, dx, dy, dz, w, nx, ny, h, sigma_t, index, state):
     the Fresnel reflectance (1 under total internal reflection), and flies on.
     """
     flown = 0.0
+    # exp and log, not expm1 and log1p (a fifth of a trace's time): a depth under 1e-16 ends the photon, its
+    # weight of that order; a free path loses under 1e-10 of itself where 1 - xi * hit rounds
     while True:
         reach = exit_distance(px, py, pz, dx, dy, dz, nx, ny, h)
-        hit = -math.expm1(-sigma_t * reach)
+        hit = 1.0 - math.exp(-sigma_t * reach)
         if hit <= 0.0:
             return px, py, pz, dz, 0.0, flown
         if index == 1.0 or dz <= 0.0 or (h - pz) > dz * reach * (1.0 + 1e-12):
             w *= hit  # forced collision before the walls
-            t = -math.log1p(-uniform(state) * hit) / sigma_t
+            t = -math.log(1.0 - uniform(state) * hit) / sigma_t
             return px + t * dx, py + t * dy, pz + t * dz, dz, w, flown + t
         xi = uniform(state)
         if xi < hit:
-            t = -math.log1p(-xi) / sigma_t
+            t = -math.log(1.0 - xi) / sigma_t
             return px + t * dx, py + t * dy, pz + t * dz, dz, w, flown + t
         w *= fresnel(dz, index)
         if w <= 0.0:
