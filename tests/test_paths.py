@@ -26,6 +26,22 @@ def test_reweighting_at_the_anchor_is_render_slab(index, camera):
     np.testing.assert_allclose(batches.mean(axis=0), images, rtol=1e-12, atol=0)
 
 
+
+def test_a_recycled_trace_is_a_fresh_one_in_the_old_arrays():
+    # The walk writes every entry it later reads: paths traced into a spent trace's arrays (first filled
+    # elsewhere, with more orders surviving) are bit for bit the fresh ones; a run of another shape gets its own.
+    spent = trace_paths(Medium(0.1, 1.0, 0.8), GEO, slab=SLAB, bounces=9, photons=40_000, seed=5, tail=(4, 0.25))
+    old = [run.pix for run in spent.runs]
+    again = trace_paths(Medium(0.25, 1.0, 0.4), GEO, slab=SLAB, bounces=9, photons=40_000, tail=(4, 0.25),
+                        recycle=spent)
+    fresh = trace_paths(Medium(0.25, 1.0, 0.4), GEO, slab=SLAB, bounces=9, photons=40_000, tail=(4, 0.25))
+    assert all(a.pix is b for a, b in zip(again.runs, old))
+    np.testing.assert_array_equal(again.unit_images(0.26, 0.45, PATTERNS), fresh.unit_images(0.26, 0.45, PATTERNS))
+    other = trace_paths(Medium(0.25, 1.0, 0.4), GEO, slab=SLAB, bounces=9, photons=20_000, tail=(4, 0.25),
+                        recycle=again)
+    assert other.runs[0].pix.shape[0] == 20_000 and not np.shares_memory(other.runs[0].pix, old[0])
+
+
 @pytest.mark.parametrize("sigma_t, g", [(0.28, 0.4), (0.25, 0.55), (0.23, 0.25)])
 def test_reweighting_is_unbiased_away_from_the_anchor(sigma_t, g):
     # Each order's total light, reweighted from (0.25, 0.4), against an independent run at (sigma_t, g):

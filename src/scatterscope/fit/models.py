@@ -106,10 +106,11 @@ class SlabCaptureModel(CaptureModel):
         paths are anchored already they are kept: the same seed would trace the same ones."""
         if self.paths is not None and (self.paths.sigma_t, self.paths.g) == (float(sigma_t), float(g)):
             return
-        self.paths = trace_paths(Medium(sigma_t, 1.0, g), self.geometry, slab=self.slab, bounces=self.bounces,
-                                 photons=self.photons, seed=self.seed, tail=self.TAIL)
-        self.renders += 1
+        spent, self.paths = self.paths, None
         self._cache.clear()
+        self.paths = trace_paths(Medium(sigma_t, 1.0, g), self.geometry, slab=self.slab, bounces=self.bounces,
+                                 photons=self.photons, seed=self.seed, tail=self.TAIL, recycle=spent)
+        self.renders += 1
 
     def near(self, sigma_t, g, tol=0.05):
         """Whether the paths are anchored within ``tol`` of ``(sigma_t, g)`` (relative in ``sigma_t``).

@@ -22,7 +22,7 @@ Memory: 21 bytes per collision (2e6 photons of 6 orders: 0.25 GB), whatever the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numba import get_num_threads, njit, prange
@@ -197,15 +197,20 @@ class SlabPaths:
         return SlabBounces(float(sigma_t), float(g), self.geometry, self.slab, batch.mean(axis=0), stderr, self.photons)
 
 
-def _run(sigma_t, geometry, slab, g, bounces, photons, seeds, batches, first):
-    """One recorded run of ``batches`` streams from ``seeds`` (``render_slab``'s ``_tally``, recording)."""
+def _run(sigma_t, geometry, slab, g, bounces, photons, seeds, batches, first, spare=None):
+    """One recorded run of ``batches`` streams from ``seeds`` (``render_slab``'s ``_tally``, recording), into the
+    arrays of the ``spare`` run where their shapes match (the walk writes every entry that is read)."""
     per_batch = max(1, int(photons) // batches)
     (ex, ey), (tx, ty) = geometry.local_entry()
     z0, z1 = slab.band
     n = per_batch * batches
-    check_memory(n * (20 * bounces + 8), "the kept paths")
-    run = _Run(np.empty((n, bounces), np.int32), np.empty((n, bounces), np.float32), np.empty((n, bounces), np.float32),
-               np.empty((n, bounces), np.float32), np.empty((n, bounces), np.float32), np.empty(n), per_batch, first)
+    if spare is not None and spare.pix.shape == (n, bounces):
+        run = replace(spare, per_batch=per_batch, first=first)
+    else:
+        check_memory(n * (20 * bounces + 8), "the kept paths")
+        run = _Run(np.empty((n, bounces), np.int32), np.empty((n, bounces), np.float32),
+                   np.empty((n, bounces), np.float32), np.empty((n, bounces), np.float32),
+                   np.empty((n, bounces), np.float32), np.empty(n), per_batch, first)
     wx, wy = geometry.direction
     walk_slab(seeds.generate_state(batches, dtype=np.uint64), per_batch, (ex, ey, tx, ty, geometry.entry_length), wx, wy,
               geometry.beam_width * (z1 - z0) / per_batch, (z0, z1), float(slab.height), float(sigma_t), float(g),
@@ -214,18 +219,24 @@ def _run(sigma_t, geometry, slab, g, bounces, photons, seeds, batches, first):
     return run
 
 
-def trace_paths(medium, geometry, *, slab, bounces=6, photons=1_000_000, seed=0, batches=16, tail=None):
+def trace_paths(medium, geometry, *, slab, bounces=6, photons=1_000_000, seed=0, batches=16, tail=None,
+                recycle=None):
     """Trace ``render_slab``'s photons in ``medium`` (its ``sigma_t``, 1/px, and ``g``) and keep them: ``SlabPaths``.
 
     The arguments are ``render_slab``'s; with the same ones,
     ``trace_paths(...).unit_images(sigma_t, g, patterns)`` is its
-    ``unit_images`` for those patterns (to float32 rounding).
+    ``unit_images`` for those patterns (to float32 rounding). ``recycle``:
+    ``SlabPaths`` that the caller gives up, whose arrays this trace
+    overwrites where their shapes match (fresh pages cost the kernel's
+    clearing, 0.1-0.15 s of a trace of 2e6 photons, and the old paths'
+    memory beside the new).
     """
     sigma_t, g = medium.sigma_t, medium.g
     batches, bounces = int(batches), int(bounces)
     head = bounces if tail is None else max(1, min(bounces, int(tail[0])))
-    runs = [_run(sigma_t, geometry, slab, g, head, photons, np.random.SeedSequence(int(seed)), batches, 1)]
+    spares = (*recycle.runs, None, None) if recycle is not None else (None, None)
+    runs = [_run(sigma_t, geometry, slab, g, head, photons, np.random.SeedSequence(int(seed)), batches, 1, spares[0])]
     if head < bounces:
         runs.append(_run(sigma_t, geometry, slab, g, bounces, max(batches, int(photons * tail[1])),
-                         np.random.SeedSequence([int(seed), 1]), batches, head))
+                         np.random.SeedSequence([int(seed), 1]), batches, head, spares[1]))
     return SlabPaths(float(sigma_t), float(g), geometry, slab, bounces, batches, tuple(runs))
