@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from scatterscope import Geometry, Pattern
-from scatterscope.fit import CaptureModel, separated_components
+from scatterscope.fit import CaptureModel, SlabCaptureModel, separated_components
+from scatterscope.transport.slab import Slab
 from scatterscope.viewer import angular, read_viewer_data, recombine
 
 from conftest import skip_or_fail
@@ -38,6 +39,23 @@ def test_bounce_shares_recombine_to_the_modelled_separation():
         assert np.allclose(np.tensordot(w, m_parts, axes=1), multiple, rtol=1e-5, atol=1e-6 * multiple.max())
     full = model.unit_images(0.2, 0.4)  # each bounce's I1 + IM is that bounce under full illumination
     assert np.abs(s_parts + m_parts - full).max() <= 2e-3 * full.max()
+
+
+
+def test_separated_components_are_kept_per_point_and_read_only():
+    # The viewer's candidates are points of the landscape: asked again, the same arrays, which nobody may change;
+    # another blur or g is another point.
+    geo = Geometry(region=(0, 0, 24, 16), entry=((0, 2), (0, 14)), direction_deg=0.0)
+    model = CaptureModel(geo, [Pattern(2, shift) for shift in range(4)], "fit", 4, supersample=1, n_angles=16)
+    first = separated_components(model, 0.2, 0.4, 0.5)
+    assert separated_components(model, 0.2, 0.4, 0.5)[0] is first[0] and not first[0].flags.writeable
+    for other in (separated_components(model, 0.2, 0.4, 0.0), separated_components(model, 0.2, 0.3, 0.5)):
+        assert np.abs(other[0] - first[0]).max() > 1e-3 * first[0].max()
+    slab = SlabCaptureModel(geo, model.patterns, "fit", 4, Slab(6.0, (2.0, 4.0)), photons=20_000)
+    slab.anchor(0.2, 0.4)
+    kept = separated_components(slab, 0.2, 0.4)
+    slab.anchor(0.21, 0.4)  # other paths: the same point anew
+    assert np.abs(separated_components(slab, 0.2, 0.4)[1] - kept[1]).max() > 1e-4 * kept[1].max()
 
 
 def test_viewer_residual_is_smallest_at_the_fitted_sigma_s(analysis):

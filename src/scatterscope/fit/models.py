@@ -33,7 +33,7 @@ class CaptureModel:
     def __init__(self, geometry, patterns, estimator, bounces, supersample=2, n_angles=64):
         self.geometry, self.patterns, self.estimator = geometry, list(patterns), estimator
         self.bounces, self.supersample, self.n_angles = int(bounces), supersample, n_angles
-        self._cache = {}
+        self._cache, self._separated = {}, {}  # pattern images; separated_components
         self.renders = 0
 
     def unit_images(self, sigma_t, g, pattern=None):
@@ -51,12 +51,7 @@ class CaptureModel:
 
     def pattern_images(self, sigma_t, g, blur):
         """``(N, K, rows, cols)``: every pattern's unit bounce images, projected with ``blur`` (cached)."""
-        key = (float(sigma_t), float(g), float(blur))
-        if key not in self._cache:
-            if len(self._cache) > 12:
-                self._cache.clear()
-            self._cache[key] = self._render_patterns(sigma_t, g, blur)
-        return self._cache[key]
+        return _kept(self._cache, (float(sigma_t), float(g), float(blur)), lambda: self._render_patterns(sigma_t, g, blur))
 
     def _render_patterns(self, sigma_t, g, blur):
         self.renders += 1
@@ -108,6 +103,7 @@ class SlabCaptureModel(CaptureModel):
             return
         spent, self.paths = self.paths, None
         self._cache.clear()
+        self._separated.clear()
         self.paths = trace_paths(Medium(sigma_t, 1.0, g), self.geometry, slab=self.slab, bounces=self.bounces,
                                  photons=self.photons, seed=self.seed, tail=self.TAIL, recycle=spent)
         self.renders += 1
@@ -176,8 +172,24 @@ def separated_components(forward, sigma_t, g, blur=0.0):
     so ``forward.separated(sigma_t, sigma_s, g, blur)`` is ``sum_k sigma_s^k
     (S_k, M_k)`` (Sec. 5.3, through the separation); for ``minmax`` it is an
     approximation. ``S_k + M_k`` is bounce ``k`` under full illumination.
+    Kept (read-only) for the model's last few points: the viewer's candidates are points of the landscape.
     """
-    images = forward.pattern_images(sigma_t, g, blur)
-    # every estimator separates each channel alone: the bounces go through as channels of one separation
-    sep = separate(iter(np.moveaxis(images, 1, -1)), forward.patterns, forward.geometry, estimator=forward.estimator)
-    return np.moveaxis(sep.single, -1, 0).astype(float), np.moveaxis(sep.multiple, -1, 0).astype(float)
+    def make():
+        images = forward.pattern_images(sigma_t, g, blur)
+        # every estimator separates each channel alone: the bounces go through as channels of one separation
+        sep = separate(iter(np.moveaxis(images, 1, -1)), forward.patterns, forward.geometry, estimator=forward.estimator)
+        parts = np.moveaxis(sep.single, -1, 0).astype(float), np.moveaxis(sep.multiple, -1, 0).astype(float)
+        for part in parts:
+            part.setflags(write=False)
+        return parts
+
+    return _kept(forward._separated, (float(sigma_t), float(g), float(blur)), make)
+
+
+def _kept(cache, key, make, most=12):
+    """``cache[key]``, made by ``make()`` where missing; the cache emptied first when it holds over ``most``."""
+    if key not in cache:
+        if len(cache) > most:
+            cache.clear()
+        cache[key] = make()
+    return cache[key]
