@@ -99,7 +99,7 @@ class SlabPaths:
     bounces: int
     batches: int
     runs: tuple
-    _kept: dict = field(default_factory=dict, repr=False)  # the last patterns' irradiances and I_1
+    _kept: dict = field(default_factory=dict, repr=False)  # the last patterns' irradiances, I_1, scratch
 
     @property
     def photons(self):
@@ -167,7 +167,7 @@ class SlabPaths:
             groups = 2 * max(1, min(self.batches // 2, -(-groups // 2)))
         check_memory(8 * groups * self.bounces * geometry.ny * geometry.nx * len(patterns) * columns,
                      "the reweighted images")
-        out = np.zeros((groups, self.bounces, geometry.ny * geometry.nx, len(patterns), columns))
+        out = self._scratch((groups, self.bounces, geometry.ny * geometry.nx, len(patterns), columns))
         bounds = np.linspace(0, self.batches, groups + 1).astype(np.int64)
         for run, (lit, slope) in zip(self.runs, self._lit(patterns, slopes)):
             _reweight(out, bounds * run.per_batch, run.pix, run.contrib, run.dist, run.view, run.scat, lit, slope,
@@ -184,10 +184,24 @@ class SlabPaths:
                             out[middle:].sum(axis=0) / (self.batches - bounds[middle])])
         else:
             out = out.sum(axis=0) / self.batches
+        if np.shares_memory(out, self._kept["scratch"]):  # one pattern of one column reshapes to a view of it
+            out = out.copy()
         out[..., 0, :, :] = self._single(sigma_t, g, patterns, slopes and not per_batch)
         if slopes or per_batch:
             return out
         return out[:, 0] if halves else out[0]
+
+    def _scratch(self, shape):
+        """Zeros of ``shape``, in memory kept for the next call (and the next paths, ``recycle``): the first touch
+        of fresh pages, by the kernel's threads, took 0.027 s of a 0.065 s reweighting of 2e5 photons under 8
+        patterns with their slopes, the search's every step."""
+        size = math.prod(shape)
+        kept = self._kept.get("scratch")
+        if kept is None or kept.size < size:
+            kept = self._kept["scratch"] = np.empty(size)
+        out = kept[:size].reshape(shape)
+        out.fill(0.0)
+        return out
 
     def full_illumination(self, sigma_t, g):
         """``SlabBounces`` under full illumination at ``(sigma_t, g)``, their noise from the batches' spread."""
@@ -229,7 +243,7 @@ def trace_paths(medium, geometry, *, slab, bounces=6, photons=1_000_000, seed=0,
     ``SlabPaths`` that the caller gives up, whose arrays this trace
     overwrites where their shapes match (fresh pages cost the kernel's
     clearing, 0.1-0.15 s of a trace of 2e6 photons, and the old paths'
-    memory beside the new).
+    memory beside the new), and whose reweightings' memory it keeps.
     """
     sigma_t, g = medium.sigma_t, medium.g
     batches, bounces = int(batches), int(bounces)
@@ -239,4 +253,5 @@ def trace_paths(medium, geometry, *, slab, bounces=6, photons=1_000_000, seed=0,
     if head < bounces:
         runs.append(_run(sigma_t, geometry, slab, g, bounces, max(batches, int(photons * tail[1])),
                          np.random.SeedSequence([int(seed), 1]), batches, head, spares[1]))
-    return SlabPaths(float(sigma_t), float(g), geometry, slab, bounces, batches, tuple(runs))
+    kept = {} if recycle is None or "scratch" not in recycle._kept else {"scratch": recycle._kept["scratch"]}
+    return SlabPaths(float(sigma_t), float(g), geometry, slab, bounces, batches, tuple(runs), kept)
