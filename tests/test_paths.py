@@ -42,6 +42,18 @@ def test_a_recycled_trace_is_a_fresh_one_in_the_old_arrays():
     assert other.runs[0].pix.shape[0] == 20_000 and not np.shares_memory(other.runs[0].pix, old[0])
 
 
+
+@pytest.mark.parametrize("options", [{}, {"per_batch": True}, {"halves": True}, {"slopes": True}])
+def test_reweighted_images_are_not_overwritten_by_the_next(options):
+    # The reweighting accumulates in memory kept between calls; what a call returns is its own.
+    paths = trace_paths(Medium(0.25, 1.0, 0.4), GEO, slab=SLAB, bounces=4, photons=20_000)
+    for patterns in ([None], PATTERNS):
+        first = paths.unit_images(0.25, 0.4, patterns, **options)
+        kept = first.copy()
+        paths.unit_images(0.3, 0.5, patterns, **options)
+        np.testing.assert_array_equal(first, kept)
+
+
 @pytest.mark.parametrize("sigma_t, g", [(0.28, 0.4), (0.25, 0.55), (0.23, 0.25)])
 def test_reweighting_is_unbiased_away_from_the_anchor(sigma_t, g):
     # Each order's total light, reweighted from (0.25, 0.4), against an independent run at (sigma_t, g):
