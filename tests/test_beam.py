@@ -85,6 +85,8 @@ def test_compiled_irradiances_match_the_pattern():
     patterns = [Pattern(4, 1.5), Pattern(4, 2.0, blur=0.05), Pattern(3, 0.7, blur=1.3), Pattern(4, 1.0, "sine", 0.8)]
     np.testing.assert_allclose(irradiances(u, patterns + [None]),
                                np.stack([p.irradiance(u) for p in patterns] + [np.ones_like(u)], axis=1), atol=1e-13)
+    np.testing.assert_array_equal(irradiances(u, [None, None]), 1.0)  # full light alone
+    np.testing.assert_array_equal(irradiances(u, [None], slope=True), 0.0)
     h = 1e-5
     for p in patterns[1:]:
         up, down = (Pattern(p.width, p.shift, p.kind, p.blur + s) for s in (h, -h))

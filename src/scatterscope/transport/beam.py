@@ -104,6 +104,9 @@ def irradiances(u, patterns, slope=False, dtype=np.float64):
     ``slope`` its derivative in the blur. The shifts of one blurred pattern share their work (``_shared``; 2e6
     photons under 8 stripes of 4 px blurred by 0.14 px took 0.38 s pattern by pattern)."""
     out = np.empty((u.size, len(patterns)), dtype)
+    if all(p is None for p in patterns):  # full light: 0.5 ms for 2e6 photons, not 6
+        out.fill(0.0 if slope else 1.0)
+        return out
     shared = _shared(patterns)
     if shared is not None:
         kernel, args = shared
