@@ -8,9 +8,12 @@ the command line. The cases span ``g`` in {0, 0.3, 0.6, 0.8}, albedo in
 period 8 px), with ``sigma_t`` cycling over 0.3-0.6 /mm and every other
 case slanted by 20 degrees: 48 in all. Prints, for each parameter, the
 share of cases whose interval holds the truth and the median interval
-width, and writes every case to ``--json``.
+width, and writes every case to ``--json``. ``--pattern`` keeps the cases of
+one pattern; ``--model-seed`` draws the analysis' Monte Carlo anew (the
+captures stay the same), to tell a change's effect from the draw's.
 
     python benchmarks/bench_coverage.py [--cases 48] [--size 80x60] [--json coverage.json]
+    python benchmarks/bench_coverage.py --pattern stripes-1 --model-seed 1
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+
+from bench_analyze_slab import seeded
 
 from scatterscope.cli import main as cli
 
@@ -97,10 +102,15 @@ def main():
     ap.add_argument("--cases", type=int, default=48, help="the first N cases (default all 48)")
     ap.add_argument("--size", default="80x60", help="frame WIDTHxHEIGHT (default 80x60)")
     ap.add_argument("--json", type=Path, help="write every case here")
+    ap.add_argument("--pattern", choices=PATTERNS, help="only the cases of this pattern")
+    ap.add_argument("--model-seed", type=int, default=0, help="the seed of the analysis' Monte Carlo (default 0)")
     args = ap.parse_args()
+    seeded(args.model_seed)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for case in itertools.islice(cases(), args.cases):
+            if args.pattern and case[4] != args.pattern:
+                continue
             rows.append(run(case, Path(tmp), args.size))
             r = rows[-1]
             marks = " ".join(f"{p} {'in ' if r[p]['inside'] else 'OUT'} {r[p]['estimate']:.4f}/{r[p]['truth']:g}"
