@@ -155,6 +155,29 @@ def test_force_goes_on_and_lists_the_failed_check(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out) == record  # --json prints result.json itself
 
 
+
+def test_a_corrected_fit_that_did_not_converge_is_named_in_the_diagnostics(tmp_path, capsys, monkeypatch):
+    # Such fits' intervals held the truth about 3 times in 4 in the coverage studies (docs/validation.md): the
+    # summary and result.json say so, and a converged fit's say nothing of it.
+    import dataclasses
+
+    import scatterscope.analysis as analysis
+
+    cap = tmp_path / "cap"
+    assert main(["simulate", *MEDIUM, "--size", "30x20", "--out", str(cap)]) == 0
+    fitted = analysis.fit_corrected
+    for converged in (True, False):
+        monkeypatch.setattr(analysis, "fit_corrected", lambda *a, converged=converged, **k: dataclasses.replace(
+            fitted(*a, **k), success=converged, message="stopped at anchor 6, the steps still longer"))
+        capsys.readouterr()
+        out = tmp_path / f"an-{converged}"
+        assert main(["analyze", str(cap), "--no-report", "--out", str(out)]) == 0
+        named = [d for d in json.loads((out / "result.json").read_text())["channels"][0]["diagnostics"]
+                 if "did not converge (stopped at anchor 6" in d]
+        assert len(named) == (0 if converged else 1)
+        assert ("did not converge" in capsys.readouterr().out) is not converged
+
+
 def test_a_swept_capture_is_not_analysed_as_one_medium(tmp_path, capsys):
     cap = tmp_path / "sw"
     assert main(["simulate", "--slice", "0.5,0.8,0.3", "--slice", "0.2,0.9,0.3", "--size", "20x20", "--out", str(cap)]) == 0
