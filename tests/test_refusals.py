@@ -304,6 +304,30 @@ def _signal_once(capture, tmp_path, out, sig, moment):
     return proc.returncode, head + err
 
 
+def test_an_interrupt_between_the_renames_puts_the_previous_result_back(tmp_path, monkeypatch):
+    # The previous result is set aside before the new one takes its name: an interrupt between the two renames
+    # once left the folder missing and the previous result hidden in ".an.old".
+    from pathlib import Path
+
+    from scatterscope.store import output_folder
+
+    out = tmp_path / "an"
+    out.mkdir()
+    (out / MARKER).write_text("{}")
+    (out / "result.json").write_text("the previous result")
+    rename = Path.rename
+
+    def interrupted(self, target):
+        if self.name.startswith(".an.") and self.name != ".an.old":  # the new result taking its name
+            raise KeyboardInterrupt
+        return rename(self, target)
+
+    monkeypatch.setattr(Path, "rename", interrupted)
+    with pytest.raises(KeyboardInterrupt), output_folder(out, force=True) as tmp:
+        (tmp / "result.json").write_text("the new result")
+    assert (out / "result.json").read_text() == "the previous result"
+    assert [p.name for p in tmp_path.iterdir()] == ["an"]
+
 @pytest.mark.parametrize("sig, code, moment", [(signal.SIGTERM, 143, "writing"), (signal.SIGINT, 130, "writing"),
                                              (signal.SIGINT, 130, "fitting")])
 def test_an_interrupted_analysis_leaves_nothing_behind(capture, tmp_path, sig, code, moment):

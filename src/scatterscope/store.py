@@ -130,22 +130,24 @@ def output_folder(path, *, force=False, inputs=()):
     """
     target = check_output(path, force=force, inputs=inputs)
     made = [p for p in reversed(target.parents) if not p.exists()]
-    tmp = None
+    tmp = old = None
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
         yield tmp
         mark(tmp)
-        old = None
         if target.exists():
             old = target.with_name(f".{target.name}.old")
             shutil.rmtree(old, ignore_errors=True)
             target.rename(old)
         tmp.rename(target)
         tmp = None
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
     finally:
+        if old is not None and old.exists():  # an interrupt between the renames puts the previous one back
+            if target.exists():
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                old.rename(target)
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
             for parent in reversed(made):
