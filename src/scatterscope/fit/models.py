@@ -51,7 +51,7 @@ class CaptureModel:
 
     def pattern_images(self, sigma_t, g, blur):
         """``(N, K, rows, cols)``: every pattern's unit bounce images, projected with ``blur`` (cached)."""
-        return _kept(self._cache, (float(sigma_t), float(g), float(blur)), lambda: self._render_patterns(sigma_t, g, blur))
+        return _cached(self._cache, (float(sigma_t), float(g), float(blur)), lambda: self._render_patterns(sigma_t, g, blur))
 
     def _render_patterns(self, sigma_t, g, blur):
         self.renders += 1
@@ -183,10 +183,10 @@ def separated_components(forward, sigma_t, g, blur=0.0):
             part.setflags(write=False)
         return parts
 
-    return _kept(forward._separated, (float(sigma_t), float(g), float(blur)), make)
+    return _cached(forward._separated, (float(sigma_t), float(g), float(blur)), make)
 
 
-def _kept(cache, key, make, most=12):
+def _cached(cache, key, make, most=12):
     """``cache[key]``, made by ``make()`` where missing; the cache emptied first when it holds over ``most``."""
     if key not in cache:
         if len(cache) > most:

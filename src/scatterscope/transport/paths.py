@@ -222,9 +222,8 @@ def _run(sigma_t, geometry, slab, g, bounces, photons, seeds, batches, first, sp
         run = replace(spare, per_batch=per_batch, first=first)
     else:
         check_memory(n * (20 * bounces + 8), "the kept paths")
-        run = _Run(np.empty((n, bounces), np.int32), np.empty((n, bounces), np.float32),
-                   np.empty((n, bounces), np.float32), np.empty((n, bounces), np.float32),
-                   np.empty((n, bounces), np.float32), np.empty(n), per_batch, first)
+        run = _Run(np.empty((n, bounces), np.int32), *(np.empty((n, bounces), np.float32) for _ in range(4)),
+                   np.empty(n), per_batch, first)
     wx, wy = geometry.direction
     walk_slab(seeds.generate_state(batches, dtype=np.uint64), per_batch, (ex, ey, tx, ty, geometry.entry_length), wx, wy,
               geometry.beam_width * (z1 - z0) / per_batch, (z0, z1), float(slab.height), float(sigma_t), float(g),
