@@ -334,3 +334,19 @@ def test_an_interrupted_analysis_leaves_nothing_behind(capture, tmp_path, sig, c
     returncode, err = _signalled(capture, tmp_path, sig, moment)
     assert returncode == code
     assert "Traceback" not in err and err.strip().splitlines()[-1].startswith(f"scatterscope: interrupted ({sig.name})")
+
+
+def test_an_interrupt_after_the_result_is_in_place_says_it_was_written(capture, tmp_path, monkeypatch, capsys):
+    # The output folder has taken its name when the closing line is printed: an interrupt there once said
+    # "nothing was written" beside a complete result.
+    from scatterscope.cli import separation
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(separation, "print", interrupted, raising=False)
+    out = tmp_path / "sep"
+    assert main(["separate", str(capture), "--out", str(out)]) == 130
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last == f"scatterscope: interrupted (SIGINT); {out.parent.resolve() / out.name} was written in full before it"
+    assert (out / "single.tiff").is_file() and (out / MARKER).is_file()

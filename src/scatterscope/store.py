@@ -12,11 +12,18 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["MARKER", "OutputError", "OutputExistsError", "check_output", "output_folder", "check_output_file", "write_file",
+__all__ = ["MARKER", "OutputError", "OutputExistsError", "check_output", "completed", "output_folder", "check_output_file", "write_file",
            "write_tiff", "write_png", "write_toml", "toml_text", "write_lightfield"]
 
 
 MARKER = ".scatterscope-output"  # in every folder output_folder makes: what --force may replace
+_completed = []  # every output folder and file completed in this process, in order
+
+
+def completed():
+    """The output folders and files completed in this process so far, in order (``output_folder``,
+    ``write_file``): what an interrupt after them leaves in place."""
+    return tuple(_completed)
 
 
 class OutputError(ValueError):
@@ -109,6 +116,7 @@ def write_file(path, data):
         with os.fdopen(fd, "wb" if isinstance(data, bytes) else "w") as f:
             f.write(data)
         os.replace(tmp, path)
+        _completed.append(path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -142,6 +150,7 @@ def output_folder(path, *, force=False, inputs=()):
             target.rename(old)
         tmp.rename(target)
         tmp = None
+        _completed.append(target)
     finally:
         if old is not None and old.exists():  # an interrupt between the renames puts the previous one back
             if target.exists():

@@ -23,7 +23,7 @@ from ..fit import AnalysisError
 from ..limits import LIMITS, LimitError
 from ..patterns import PatternSet
 from ..report import summary_text
-from ..store import OutputError, check_output, output_folder, write_lightfield, write_png, write_tiff, write_toml
+from ..store import OutputError, check_output, completed, output_folder, write_lightfield, write_png, write_tiff, write_toml
 from ..transport import render_bounces, render_mc
 from ..transport.slab import render_slab
 from . import analysis, batch, dilution, info, lab, media, rig, separation
@@ -197,6 +197,12 @@ def _terminate(signum, frame):
     raise _Terminated()
 
 
+def _left(done):
+    """What a command stopped by an error or an interrupt leaves: the outputs it completed before, or nothing."""
+    return f"{', '.join(map(str, done))} {'was' if len(done) == 1 else 'were'} written in full before it" if done \
+        else "nothing was written"
+
+
 def main(argv=None):
     try:
         args = _parser().parse_args(argv)
@@ -204,6 +210,7 @@ def main(argv=None):
         print(f"scatterscope: error: {exc}", file=sys.stderr)
         return 2
     handles = threading.current_thread() is threading.main_thread()  # signal handlers live in the main thread
+    before = len(completed())
     if handles:
         previous = signal.signal(signal.SIGTERM, _terminate)
     try:
@@ -224,11 +231,12 @@ def main(argv=None):
         return 3
     except OSError as exc:  # the system's, not the input's: a full disk, a folder without write permission
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"scatterscope: error: {where}{exc.strerror or exc}; nothing was written", file=sys.stderr)
+        print(f"scatterscope: error: {where}{exc.strerror or exc}; {_left(completed()[before:])}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as exc:
         name = "SIGTERM" if isinstance(exc, _Terminated) else "SIGINT"
-        kept = "each finished capture is kept: run it again to go on" if args.command == "batch" else "nothing was written"
+        kept = "each finished capture is kept: run it again to go on" if args.command == "batch" else \
+            _left(completed()[before:])
         print(f"scatterscope: interrupted ({name}); {kept}", file=sys.stderr)
         return 143 if isinstance(exc, _Terminated) else 130
     finally:
