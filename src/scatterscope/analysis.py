@@ -276,9 +276,9 @@ def _channel(single, multiple, variances, samples, geometry, patterns, estimator
         diagnostics.append(f"sigma_s reached its bound sigma_t (albedo {estimate.albedo:.4f}): the fit wants a medium that absorbs nothing")
     if estimate.at_bound("g"):
         diagnostics.append(f"g reached its bound ({estimate.g:.3f})")
-    if not estimate.success:  # docs/validation.md: such fits' intervals held the truth 47 times in 63
+    if not estimate.success:  # docs/validation.md: such fits' intervals held the truth 68 times in 84
         diagnostics.append(f"the corrected fit did not converge ({estimate.message}): in the coverage studies of "
-                           "simulated slab captures the 95 % intervals of such fits held the truth about three times in four")
+                           "simulated slab captures the 95 % intervals of such fits held the truth about four times in five")
     stage("corrected fit")
     progress(0.85, "mapping the fit landscape")
     grid = landscape(single, multiple, search, estimate, **blocks)
