@@ -10,10 +10,14 @@ case slanted by 20 degrees: 48 in all. Prints, for each parameter, the
 share of cases whose interval holds the truth and the median interval
 width, and writes every case to ``--json``. ``--pattern`` keeps the cases of
 one pattern; ``--model-seed`` draws the analysis' Monte Carlo anew (the
-captures stay the same), to tell a change's effect from the draw's.
+captures stay the same), to tell a change's effect from the draw's;
+``--capture-offset`` draws the captures anew (each case's ``simulate``
+seed moved by it): a capture's own draw is shared by every model seed,
+and decided most of the 1-px stripes' misses (docs/validation.md).
 
     python benchmarks/bench_coverage.py [--cases 48] [--size 80x60] [--json coverage.json]
     python benchmarks/bench_coverage.py --pattern stripes-1 --model-seed 1
+    python benchmarks/bench_coverage.py --capture-offset 5000
 """
 
 from __future__ import annotations
@@ -56,7 +60,7 @@ def quiet(args):
     return code, out.getvalue()
 
 
-def run(case, folder, size):
+def run(case, folder, size, offset=0):
     name, sigma_t, albedo, g, pattern, direction, seed = case
     kind, width, shifts = PATTERNS[pattern]
     cap = folder / name
@@ -64,7 +68,7 @@ def run(case, folder, size):
     code, _ = quiet(["simulate", "--model", "slab", "--height", 4, "--sheet", "1.5,2.5", "--sigma-t", sigma_t,
                      "--albedo", albedo, "--g", g, "--kind", kind, "--width", width, "--shifts", shifts,
                      "--direction", direction, "--size", size, "--blur", 0.4, "--projector-black", 0.02,
-                     "--seed", seed, "--out", cap])
+                     "--seed", seed + offset, "--out", cap])
     if code:
         raise SystemExit(f"simulate {name} failed with {code}")
     code, text = quiet(["analyze", cap, "--no-compare", "--json", "--force", "--out", folder / f"{name}-analysis"])
@@ -104,6 +108,8 @@ def main():
     ap.add_argument("--json", type=Path, help="write every case here")
     ap.add_argument("--pattern", choices=PATTERNS, help="only the cases of this pattern")
     ap.add_argument("--model-seed", type=int, default=0, help="the seed of the analysis' Monte Carlo (default 0)")
+    ap.add_argument("--capture-offset", type=int, default=0,
+                    help="added to every case's simulate seed: another draw of the captures (default 0)")
     args = ap.parse_args()
     seeded(args.model_seed)
     rows = []
@@ -111,7 +117,7 @@ def main():
         for case in itertools.islice(cases(), args.cases):
             if args.pattern and case[4] != args.pattern:
                 continue
-            rows.append(run(case, Path(tmp), args.size))
+            rows.append(run(case, Path(tmp), args.size, args.capture_offset))
             r = rows[-1]
             marks = " ".join(f"{p} {'in ' if r[p]['inside'] else 'OUT'} {r[p]['estimate']:.4f}/{r[p]['truth']:g}"
                              f" +-{r[p]['width'] / 2:.4f}" for p in PARAMETERS) if r["status"] == "done" else r["status"]
