@@ -155,9 +155,8 @@ def test_force_goes_on_and_lists_the_failed_check(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out) == record  # --json prints result.json itself
 
 
-
 def test_a_corrected_fit_that_did_not_converge_is_named_in_the_diagnostics(tmp_path, capsys, monkeypatch):
-    # Such fits' intervals held the truth about 3 times in 4 in the coverage studies (docs/validation.md): the
+    # Such fits' intervals held the truth about 4 times in 5 in the coverage studies (docs/validation.md): the
     # summary and result.json say so, and a converged fit's say nothing of it.
     import dataclasses
 

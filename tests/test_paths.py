@@ -42,7 +42,6 @@ def test_a_recycled_trace_is_a_fresh_one_in_the_old_arrays():
     assert other.runs[0].pix.shape[0] == 20_000 and not np.shares_memory(other.runs[0].pix, old[0])
 
 
-
 @pytest.mark.parametrize("options", [{}, {"per_batch": True}, {"halves": True}, {"slopes": True}])
 def test_reweighted_images_are_not_overwritten_by_the_next(options):
     # The reweighting accumulates in memory kept between calls; what a call returns is its own.

@@ -328,6 +328,7 @@ def test_an_interrupt_between_the_renames_puts_the_previous_result_back(tmp_path
     assert (out / "result.json").read_text() == "the previous result"
     assert [p.name for p in tmp_path.iterdir()] == ["an"]
 
+
 @pytest.mark.parametrize("sig, code, moment", [(signal.SIGTERM, 143, "writing"), (signal.SIGINT, 130, "writing"),
                                              (signal.SIGINT, 130, "fitting")])
 def test_an_interrupted_analysis_leaves_nothing_behind(capture, tmp_path, sig, code, moment):
