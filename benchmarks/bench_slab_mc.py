@@ -1,6 +1,7 @@
 """The slab's photon loop against another checkout's, in the same run: ``render_slab`` and ``trace_paths``.
 
-An 80 x 60 tank 8 px deep, a 2-px sheet, sigma_t 0.25/px, g 0.3, 6 orders, 1e6 photons, the camera overhead; each
+An 80 x 60 tank 8 px deep, a 2-px sheet, sigma_t 0.25/px, g 0.3, 6 orders (and 24 with the analysis' thinner
+tail beyond 6, where the Russian roulette ends most photons early), 1e6 photons, the camera overhead; each
 checkout in a process of its own (its compiled kernels), the two taking turns, ``--runs`` times; each time a median
 of 5 after a warm-up. A checkout of the baseline commit: ``git worktree add /tmp/base COMMIT``.
 
@@ -25,7 +26,9 @@ from scatterscope.transport.paths import trace_paths
 from scatterscope.transport.slab import Slab, render_slab
 geo, slab, medium = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), 0.0), Slab(8.0, (3.0, 5.0)), Medium(0.25, 1.0, 0.3)
 runs = {"render_slab": lambda n: render_slab(medium, geo, slab=slab, bounces=6, photons=n),
-        "trace_paths": lambda n: trace_paths(medium, geo, slab=slab, bounces=6, photons=n)}
+        "trace_paths": lambda n: trace_paths(medium, geo, slab=slab, bounces=6, photons=n),
+        "trace_paths, 24 orders, the analysis' tail": lambda n: trace_paths(medium, geo, slab=slab, bounces=24,
+                                                                              photons=n, tail=(6, 0.125))}
 out = {}
 for name, run in runs.items():
     run(20_000)
