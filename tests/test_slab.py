@@ -151,6 +151,29 @@ def test_a_thinner_tail_changes_only_the_noise():
     assert np.all(noise(thin)[4:] > 1.5 * noise(plain)[4:])  # the tail is noisier, as it should be
 
 
+def test_russian_roulette_changes_only_the_noise_and_ends_most_high_order_photons():
+    # The same seed with and without the roulette (its draw is made either way, so each photon's path is the
+    # same until it ends): each order's light, batch by batch, differs by less than 4 standard errors of the
+    # paired difference (measured at most 1.1; a survivor kept at its own weight, not raised to the floor, is
+    # a bias of 19 to 115 of them), the noise barely changed (measured at most 0.4 % more); traced, 0.57 of
+    # the collisions of 16 orders.
+    from scatterscope.transport.kernels import GONE, _roulette
+    from scatterscope.transport.paths import trace_paths
+    slab, medium = Slab(8.0, (3.0, 5.0)), Medium(0.25, 1.0, 0.6)
+    plain, played = (render_slab(medium, GEO, slab=slab, bounces=16, photons=400_000, seed=4, roulette=r,
+                                 keep_batches=True) for r in (0.0, 0.5))
+    diff = (played.batch_images.astype(float) - plain.batch_images.astype(float)).sum(axis=(2, 3))[:, 1:]
+    mean, error = diff.mean(axis=0), diff.std(axis=0, ddof=1) / np.sqrt(diff.shape[0])
+    assert np.all(np.abs(mean) <= 4 * error), mean / error  # order 2: none ended before it here, both 0
+    noise = lambda b: np.sqrt((b.unit_stderr[1:] ** 2).sum(axis=(1, 2)))  # noqa: E731
+    assert np.all(noise(played) < 1.05 * noise(plain)), noise(played) / noise(plain)
+    live = [sum(int((run.pix != GONE).sum()) for run in trace_paths(medium, GEO, slab=slab, bounces=16, photons=100_000,
+                                                                       roulette=r).runs) for r in (0.0, 0.5)]
+    assert live[1] < 0.7 * live[0], live
+    xi = (np.arange(10_000) + 0.5) / 10_000  # the expectation over the draw, by the midpoint rule: the weight itself
+    assert np.mean([_roulette.py_func(0.2, 0.5, x) for x in xi]) == pytest.approx(0.2, rel=1e-3)
+
+
 def test_the_orders_of_a_large_region_come_from_a_coarser_one_of_the_same_tank():
     # 160 x 120 px of 0.25 mm: counted on 80 x 60 px of 0.5 mm, the same tank, medium and sheet in mm
     geo = Geometry((0, 0, 160, 120), ((0.0, 20.0), (0.0, 100.0)), 20.0)

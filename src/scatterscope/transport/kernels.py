@@ -26,7 +26,8 @@ __all__ = ["GONE", "OUTSIDE", "OVERHEAD", "ROULETTE", "uniform", "photon_stream"
 GONE = -2  # walk_slab's record: the photon has left, no later collision
 OUTSIDE = -1  # a collision outside every pixel: not tallied
 OVERHEAD = (0.0, 0.0, -1.0, 0.0)  # walk_slab's camera: far above, every pixel seen straight down
-ROULETTE = (0.5, 64)  # walk_slab's Russian roulette: below this share of its order's mean weight, after that many photons
+ROULETTE = 0.5  # walk_slab's Russian roulette, by default: a weight under this share of its order's mean plays
+_WARM = 64  # photons of a batch before its order means set the roulette's floors
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -170,8 +171,8 @@ def toward_camera(px, py, pz, camera, h, index):
 
 
 @njit(parallel=True, cache=True)
-def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, camera, nx, ny, patterns, images,
-              fields, record):
+def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, camera, roulette, nx, ny, patterns,
+              images, fields, record):
     """The slab's photons on the ``nx`` x ``ny`` px grid, batch ``b`` on the stream ``seeds[b]``.
 
     Tallies, each kept empty (first axis 0) when not wanted:
@@ -193,10 +194,11 @@ def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, c
     Weights are at albedo 1 (``sigma_s = sigma_t``). Each photon draws from
     its own stream (``photon_stream``), the same in both tallies, though
     ``images`` skips a photon no pattern lights. After each collision a
-    weight under ``ROULETTE[0]`` of its order's mean over the batch's photons
-    so far (after the first ``ROULETTE[1]``) plays Russian roulette
-    (``_roulette``): the many photons of the high orders that carry almost
-    nothing end early, their collisions left untraced (docs/model.md).
+    weight under ``roulette`` (``ROULETTE``; 0: never) of its order's mean
+    over the batch's photons so far (after the first ``_WARM``) plays
+    Russian roulette (``_roulette``): the many photons of the high orders
+    that carry almost nothing end early, their collisions left untraced
+    (docs/model.md).
     """
     pix, contrib, dist, view, scat, u_out = record
     recording = pix.shape[0] > 0
@@ -207,7 +209,6 @@ def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, c
     ex, ey, tx, ty, length = entry
     overhead = camera[2] <= 0.0
     straight_up = (1.0 - fresnel(1.0, index)) / (index * index)  # out through the surface, straight up (n^2 law)
-    share, warm = ROULETTE
     for b in prange(seeds.shape[0]):
         state = np.empty(1, dtype=np.uint64)
         lit = np.empty(n_patterns)
@@ -263,7 +264,7 @@ def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, c
                     scat[p, k] = mu
                 dx, dy, dz = turn(dx, dy, dz, mu, 2.0 * math.pi * uniform(state))
                 weights[k] += w
-                w = _roulette(w, share * weights[k] / traced if traced > warm else 0.0, uniform(state))
+                w = _roulette(w, roulette * weights[k] / traced if traced > _WARM else 0.0, uniform(state))
                 if w == 0.0:
                     if recording and k + 1 < bounces:
                         pix[p, k + 1:] = GONE
