@@ -33,6 +33,7 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+_HASH1, _HASH2, _HASH3 = np.uint64(0xD1B54A32D192ED03), np.uint64(0x8CB92BA72F3D8DD7), np.uint64(0xFF51AFD7ED558CCD)
 
 
 @njit(cache=True)
@@ -51,9 +52,14 @@ def uniform(state):
 
 @njit(cache=True)
 def photon_stream(state, seed, j):
-    """Start ``state`` on photon ``j``'s own stream of the batch seeded ``seed`` (the batch's ``j``-th splitmix64
-    value, as splitmix seeds other generators): a photon's draws never depend on how many its predecessors took."""
-    state[0] = _mix(seed + np.uint64(j + 1) * _GOLDEN)
+    """Start ``state`` on photon ``j``'s own stream of the batch seeded ``seed``, a hash of both (splitmix64's
+    finaliser twice, under other constants), so that a photon's draws never depend on how many its predecessors
+    took. Seeded instead by the batch's own ``j``-th splitmix64 value, the slab fit's estimates of a dense case
+    scattered over the model's seeds a quarter as much as with this hash or the photon-after-photon stream before
+    it, all of them far below its truth, and the coverage study's intervals missed 10 % of the time
+    (docs/validation.md)."""
+    z = _mix(seed ^ (np.uint64(j) * _HASH1))
+    state[0] = _mix(z ^ _HASH2) * _HASH3
 
 
 @njit(cache=True)
