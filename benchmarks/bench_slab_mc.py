@@ -1,7 +1,7 @@
 """The slab's photon loop against another checkout's, in the same run: ``render_slab`` and ``trace_paths``.
 
 An 80 x 60 tank 8 px deep, a 2-px sheet, sigma_t 0.25/px, g 0.3, 6 orders (and 24 with the analysis' thinner
-tail beyond 6, where the Russian roulette ends most photons early), 1e6 photons, the camera overhead; each
+tail beyond 6), 1e6 photons, the camera overhead; each
 checkout in a process of its own (its compiled kernels), the two taking turns, ``--runs`` times; each time a median
 of 5 after a warm-up. A checkout of the baseline commit: ``git worktree add /tmp/base COMMIT``.
 

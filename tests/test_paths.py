@@ -150,10 +150,10 @@ def test_the_final_fit_is_pulled_toward_its_anchor_less_than_one_anchor_is():
     # 1-px stripes: the separated I1 far along the beam is mostly the multiple orders' Monte Carlo noise,
     # and a least-squares fit on paths reweighted from one anchor follows the anchor (the noise grows away
     # from it). Started at g = -0.2 and +0.2 (truth 0), Gauss-Newton from one anchor ends 0.21-0.27 apart
-    # (seeds 1-6 of the model); the fit anchored anew at every step ends closer, 0.07-0.18 apart (0.44 of the one
-    # anchor's for this seed). It is not free of the pull: in this regime, 2e5 photons, its ends lie 2.4-4.9 of
-    # the model's standard deviations apart (docs/validation.md), so the test holds it to less than 0.8 of the
-    # one anchor's gap.
+    # (seeds 1-6 of the model); the fit anchored anew at every step ends closer, 0.04-0.19 apart (0.15 of the one
+    # anchor's for this seed). It is not free of the pull: in this regime, 2e5 photons, its ends lie 1.1-7.0 of
+    # the model's standard deviations apart (docs/validation.md; this test held them to 2.5, which seed 1 alone
+    # of the six met), so the test holds it to less than 0.8 of the one anchor's gap.
     from scatterscope.fit import SlabCaptureModel, corrected, objective
     patterns = [Pattern(1.0, 0.0, blur=0.3), Pattern(1.0, 1.0, blur=0.3)]
     sigma_t, sigma_s = 0.3, 0.27
@@ -169,8 +169,8 @@ def test_the_final_fit_is_pulled_toward_its_anchor_less_than_one_anchor_is():
 
     low, high = (fit(start, corrected._anchored_gauss_newton) for start in (-0.2, 0.2))
     plain = [fit(start, lambda o, t, free: corrected._gauss_newton(o, t, free, steps=3)) for start in (-0.2, 0.2)]
-    assert plain[1] - plain[0] > 0.15, plain  # measured 0.27
-    assert abs(high - low) < 0.8 * (plain[1] - plain[0]), (low, high, plain)  # measured 0.118 against 0.268
+    assert plain[1] - plain[0] > 0.15, plain  # measured 0.25
+    assert abs(high - low) < 0.8 * (plain[1] - plain[0]), (low, high, plain)  # measured 0.037 against 0.250
 
 
 def test_the_final_fit_returns_the_residual_at_its_estimate():

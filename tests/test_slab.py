@@ -54,8 +54,8 @@ def test_a_cameras_first_order_matches_the_closed_form(index, tilt):
     # the Monte Carlo's next events toward it (each tallied where it is seen, weighted to the radiance of the line
     # of sight) against the closed form's quadrature along each pixel's line. The camera changes the sum by 6-78 %
     # (the beam's angle to the lines, their length, the surface's transmittance); measured within 0.3 % of it (at
-    # 30 deg and n = 1 the closed form lies 0.27-0.30 % under the Monte Carlo over seeds 3-5, its noise 0.07 %:
-    # the quadrature's, not the noise; 0.1 % at 0 deg), and
+    # 30 deg and n = 1 the closed form lies 0.27-0.30 % under the Monte Carlo over three other draws, its noise
+    # 0.07 %: the quadrature's, not the noise; 0.1 % at 0 deg), and
     # column by column (the parallax of the sheet's heights, +-0.6 px at 30 deg) within 2 %, the noise's size, the
     # wall's column too (lines that cross the wall below the reference plane). Made wrong on purpose: without the
     # Jacobian the refracting case sat 1.5 % low, the values bilinear instead of their logarithm 0.55 % low at
@@ -151,29 +151,6 @@ def test_a_thinner_tail_changes_only_the_noise():
     z = (total(thin) - total(plain)) / np.hypot(noise(thin), noise(plain)).clip(1e-300)
     assert np.all(np.abs(z[1:]) < 4), z
     assert np.all(noise(thin)[4:] > 1.5 * noise(plain)[4:])  # the tail is noisier, as it should be
-
-
-def test_russian_roulette_changes_only_the_noise_and_ends_most_high_order_photons():
-    # The same seed with and without the roulette (its draw is made either way, so each photon's path is the
-    # same until it ends): each order's light, batch by batch, differs by less than 4 standard errors of the
-    # paired difference (measured at most 1.1; a survivor kept at its own weight, not raised to the floor, is
-    # a bias of 19 to 115 of them), the noise barely changed (measured at most 0.4 % more); traced, 0.57 of
-    # the collisions of 16 orders.
-    from scatterscope.transport.kernels import GONE, _roulette
-    from scatterscope.transport.paths import trace_paths
-    slab, medium = Slab(8.0, (3.0, 5.0)), Medium(0.25, 1.0, 0.6)
-    plain, played = (render_slab(medium, GEO, slab=slab, bounces=16, photons=400_000, seed=4, roulette=r,
-                                 keep_batches=True) for r in (0.0, 0.5))
-    diff = (played.batch_images.astype(float) - plain.batch_images.astype(float)).sum(axis=(2, 3))[:, 1:]
-    mean, error = diff.mean(axis=0), diff.std(axis=0, ddof=1) / np.sqrt(diff.shape[0])
-    assert np.all(np.abs(mean) <= 4 * error), mean / error  # order 2: none ended before it here, both 0
-    noise = lambda b: np.sqrt((b.unit_stderr[1:] ** 2).sum(axis=(1, 2)))  # noqa: E731
-    assert np.all(noise(played) < 1.05 * noise(plain)), noise(played) / noise(plain)
-    live = [sum(int((run.pix != GONE).sum()) for run in trace_paths(medium, GEO, slab=slab, bounces=16, photons=100_000,
-                                                                       roulette=r).runs) for r in (0.0, 0.5)]
-    assert live[1] < 0.7 * live[0], live
-    xi = (np.arange(10_000) + 0.5) / 10_000  # the expectation over the draw, by the midpoint rule: the weight itself
-    assert np.mean([_roulette.py_func(0.2, 0.5, x) for x in xi]) == pytest.approx(0.2, rel=1e-3)
 
 
 def test_the_orders_of_a_large_region_come_from_a_coarser_one_of_the_same_tank():
@@ -402,8 +379,8 @@ def test_the_naive_fit_is_not_pulled_by_its_models_noise():
     # The paper's Eq. (10) on a capture the slab model made, with the slab model's few or many photons: the misfit
     # over two independent halves of them has no noise of its own in it. Squared instead, that noise pulled g from
     # 0.347 (3.2e5 photons) to 0.238 (2e4). One fit on 2e4 photons scatters by 0.05-0.07 in g over the model's
-    # seeds, so the mean of eight is held to 0.06 of the many photons' (measured 0.328 against 0.351; 0.372 against
-    # 0.340 before the roulette and the photons' own streams), 2.5 of that mean's standard errors.
+    # seeds, so the mean of eight is held to 0.06 of the many photons' (measured 0.372 against 0.340; a single
+    # seed, as this test held before, met it or not by its draw), 2.5 of that mean's standard errors.
     from scatterscope import Pattern
     from scatterscope.fit import SlabCaptureModel
     from scatterscope.fit.naive import fit_naive

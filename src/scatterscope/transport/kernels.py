@@ -20,46 +20,28 @@ from numba import njit, prange
 from ..patterns import irradiance
 from ..phase import hg, sample_hg
 
-__all__ = ["GONE", "OUTSIDE", "OVERHEAD", "ROULETTE", "uniform", "photon_stream", "exit_distance", "fresnel", "turn",
-           "fly", "toward_camera", "walk_slab", "no_record", "no_images"]
+__all__ = ["GONE", "OUTSIDE", "OVERHEAD", "uniform", "exit_distance", "fresnel", "turn", "fly", "toward_camera",
+           "walk_slab", "no_record", "no_images"]
 
 GONE = -2  # walk_slab's record: the photon has left, no later collision
 OUTSIDE = -1  # a collision outside every pixel: not tallied
 OVERHEAD = (0.0, 0.0, -1.0, 0.0)  # walk_slab's camera: far above, every pixel seen straight down
-ROULETTE = 0.5  # walk_slab's Russian roulette, by default: a weight under this share of its order's mean plays
-_WARM = 64  # photons of a batch before its order means set the roulette's floors
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
-_HASH1, _HASH2, _HASH3 = np.uint64(0xD1B54A32D192ED03), np.uint64(0x8CB92BA72F3D8DD7), np.uint64(0xFF51AFD7ED558CCD)
-
-
-@njit(cache=True)
-def _mix(z):
-    z = (z ^ (z >> _S30)) * _MIX1
-    z = (z ^ (z >> _S27)) * _MIX2
-    return z ^ (z >> _S31)
 
 
 @njit(cache=True)
 def uniform(state):
     """Next double in [0, 1) of a splitmix64 stream held in ``state[0]``."""
     state[0] += _GOLDEN
-    return float(_mix(state[0]) >> _S11) * (1.0 / 9007199254740992.0)
-
-
-@njit(cache=True)
-def photon_stream(state, seed, j):
-    """Start ``state`` on photon ``j``'s own stream of the batch seeded ``seed``, a hash of both (splitmix64's
-    finaliser twice, under other constants), so that a photon's draws never depend on how many its predecessors
-    took. Seeded instead by the batch's own ``j``-th splitmix64 value, the slab fit's estimates of a dense case
-    scattered over the model's seeds a quarter as much as with this hash or the photon-after-photon stream before
-    it, all of them far below its truth, and the coverage study's intervals missed 10 % of the time
-    (docs/validation.md)."""
-    z = _mix(seed ^ (np.uint64(j) * _HASH1))
-    state[0] = _mix(z ^ _HASH2) * _HASH3
+    z = state[0]
+    z = (z ^ (z >> _S30)) * _MIX1
+    z = (z ^ (z >> _S27)) * _MIX2
+    z = z ^ (z >> _S31)
+    return float(z >> _S11) * (1.0 / 9007199254740992.0)
 
 
 @njit(cache=True)
@@ -177,8 +159,8 @@ def toward_camera(px, py, pz, camera, h, index):
 
 
 @njit(parallel=True, cache=True)
-def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, camera, roulette, nx, ny, patterns,
-              images, fields, record):
+def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, camera, nx, ny, patterns, images,
+              fields, record):
     """The slab's photons on the ``nx`` x ``ny`` px grid, batch ``b`` on the stream ``seeds[b]``.
 
     Tallies, each kept empty (first axis 0) when not wanted:
@@ -197,14 +179,9 @@ def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, c
       direction with the one toward the camera, the cosine it scattered
       by, and the photon's entry ``u``.
 
-    Weights are at albedo 1 (``sigma_s = sigma_t``). Each photon draws from
-    its own stream (``photon_stream``), the same in both tallies, though
-    ``images`` skips a photon no pattern lights. After each collision a
-    weight under ``roulette`` (``ROULETTE``; 0: never) of its order's mean
-    over the batch's photons so far (after the first ``_WARM``) plays
-    Russian roulette (``_roulette``): the many photons of the high orders
-    that carry almost nothing end early, their collisions left untraced
-    (docs/model.md).
+    Weights are at albedo 1 (``sigma_s = sigma_t``). The draws of a photon
+    are the same in both tallies, except that ``images`` skips a photon no
+    pattern lights before drawing its depth.
     """
     pix, contrib, dist, view, scat, u_out = record
     recording = pix.shape[0] > 0
@@ -216,13 +193,10 @@ def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, c
     overhead = camera[2] <= 0.0
     straight_up = (1.0 - fresnel(1.0, index)) / (index * index)  # out through the surface, straight up (n^2 law)
     for b in prange(seeds.shape[0]):
-        state = np.empty(1, dtype=np.uint64)
+        state = np.array([seeds[b]], dtype=np.uint64)
         lit = np.empty(n_patterns)
-        weights = np.zeros(bounces)  # the batch's photons' weights so far, by order: the roulette's floor
-        traced = 0
         for j in range(per_batch):
             p = b * per_batch + j
-            photon_stream(state, seeds[b], j)
             u = length * uniform(state)
             for q in range(n_patterns):
                 lit[q] = irradiance(u, int(patterns[q, 0]), patterns[q, 1], patterns[q, 2], patterns[q, 3])
@@ -231,7 +205,6 @@ def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, c
             if recording:
                 u_out[p] = u
             w = w0
-            traced += 1
             px, py = ex + u * tx, ey + u * ty
             pz = band[0] + (band[1] - band[0]) * uniform(state)
             dx, dy, dz = wx, wy, 0.0
@@ -269,24 +242,6 @@ def walk_slab(seeds, per_batch, entry, wx, wy, w0, band, h, sigma_t, g, index, c
                 if recording:
                     scat[p, k] = mu
                 dx, dy, dz = turn(dx, dy, dz, mu, 2.0 * math.pi * uniform(state))
-                weights[k] += w
-                w = _roulette(w, roulette * weights[k] / traced if traced > _WARM else 0.0, uniform(state))
-                if w == 0.0:
-                    if recording and k + 1 < bounces:
-                        pix[p, k + 1:] = GONE
-                    break
-
-
-@njit(cache=True)
-def _roulette(w, floor, xi):
-    """Russian roulette: a weight under ``floor`` goes on as ``floor`` with probability ``w / floor``, else ends (0).
-
-    Unbiased, and kept paths stay so under reweighting (a survivor's weight holds the ``1 / q``). ``xi`` is drawn
-    at every collision, so a photon's later draws do not depend on whether it played.
-    """
-    if w >= floor:
-        return w
-    return floor if xi * floor < w else 0.0
 
 
 def no_record():

@@ -30,7 +30,7 @@ from numba import get_num_threads, njit, prange
 from ..limits import check_memory
 from ..phase import henyey_greenstein, hg_ratio, hg_score
 from .beam import beam_fluences, entry_rays, irradiances
-from .kernels import GONE, ROULETTE, no_images, walk_slab
+from .kernels import GONE, no_images, walk_slab
 from .slab import SlabBounces, single_unit, view_cosine
 
 __all__ = ["SlabPaths", "trace_paths"]
@@ -211,7 +211,7 @@ class SlabPaths:
         return SlabBounces(float(sigma_t), float(g), self.geometry, self.slab, batch.mean(axis=0), stderr, self.photons)
 
 
-def _run(sigma_t, geometry, slab, g, bounces, photons, seeds, batches, first, roulette, spare=None):
+def _run(sigma_t, geometry, slab, g, bounces, photons, seeds, batches, first, spare=None):
     """One recorded run of ``batches`` streams from ``seeds`` (``render_slab``'s ``_tally``, recording), into the
     arrays of the ``spare`` run where their shapes match (the walk writes every entry that is read)."""
     per_batch = max(1, int(photons) // batches)
@@ -227,13 +227,13 @@ def _run(sigma_t, geometry, slab, g, bounces, photons, seeds, batches, first, ro
     wx, wy = geometry.direction
     walk_slab(seeds.generate_state(batches, dtype=np.uint64), per_batch, (ex, ey, tx, ty, geometry.entry_length), wx, wy,
               geometry.beam_width * (z1 - z0) / per_batch, (z0, z1), float(slab.height), float(sigma_t), float(g),
-              float(slab.index), slab.seen_from, float(roulette), geometry.nx, geometry.ny, *no_images(),
+              float(slab.index), slab.seen_from, geometry.nx, geometry.ny, *no_images(),
               (run.pix, run.contrib, run.dist, run.view, run.scat, run.u))
     return run
 
 
 def trace_paths(medium, geometry, *, slab, bounces=6, photons=1_000_000, seed=0, batches=16, tail=None,
-                recycle=None, roulette=ROULETTE):
+                recycle=None):
     """Trace ``render_slab``'s photons in ``medium`` (its ``sigma_t``, 1/px, and ``g``) and keep them: ``SlabPaths``.
 
     The arguments are ``render_slab``'s; with the same ones,
@@ -248,10 +248,9 @@ def trace_paths(medium, geometry, *, slab, bounces=6, photons=1_000_000, seed=0,
     batches, bounces = int(batches), int(bounces)
     head = bounces if tail is None else max(1, min(bounces, int(tail[0])))
     spares = (*recycle.runs, None, None) if recycle is not None else (None, None)
-    runs = [_run(sigma_t, geometry, slab, g, head, photons, np.random.SeedSequence(int(seed)), batches, 1, roulette,
-                 spares[0])]
+    runs = [_run(sigma_t, geometry, slab, g, head, photons, np.random.SeedSequence(int(seed)), batches, 1, spares[0])]
     if head < bounces:
         runs.append(_run(sigma_t, geometry, slab, g, bounces, max(batches, int(photons * tail[1])),
-                         np.random.SeedSequence([int(seed), 1]), batches, head, roulette, spares[1]))
+                         np.random.SeedSequence([int(seed), 1]), batches, head, spares[1]))
     kept = {} if recycle is None or "scratch" not in recycle._kept else {"scratch": recycle._kept["scratch"]}
     return SlabPaths(float(sigma_t), float(g), geometry, slab, bounces, batches, tuple(runs), kept)

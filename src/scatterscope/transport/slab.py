@@ -37,11 +37,9 @@ shifted (parallax).
   order. Run at albedo 1, order ``k`` is ``sigma_t^k`` times the image at
   ``sigma_s = 1``, so any ``sigma_s`` is a weighting (Sec. 5.3). The HG
   directions are drawn by inverting its CDF, so with the same seed the
-  paths move smoothly with ``g`` (common random numbers; every photon on its
-  own stream). A weight far under its order's mean plays Russian roulette,
-  which ends most of the high orders' photons early for no measurable noise.
-  The photons do not depend on the pattern, only their weights do, so one
-  run tallies every pattern of a capture.
+  paths move smoothly with ``g`` (common random numbers). The photons do
+  not depend on the pattern, only their weights do, so one run tallies
+  every pattern of a capture.
 """
 
 from __future__ import annotations
@@ -57,7 +55,7 @@ from ..limits import check_memory
 from ..medium import Medium, bounce_weights
 from ..phase import henyey_greenstein
 from .beam import beam_fluence
-from .kernels import OVERHEAD, ROULETTE, fresnel, no_record, walk_slab
+from .kernels import OVERHEAD, fresnel, no_record, walk_slab
 from .solver import BounceImages
 
 __all__ = ["Slab", "SlabBounces", "slab_single", "single_unit", "render_slab", "slab_orders"]
@@ -270,7 +268,7 @@ class SlabBounces(BounceImages):
         return self.images(sigma_s).sum(axis=0)
 
 
-def _tally(sigma_t, geometry, slab, g, bounces, table, photons, seeds, batches, n_fields, n_angles, roulette):
+def _tally(sigma_t, geometry, slab, g, bounces, table, photons, seeds, batches, n_fields, n_angles):
     """One run of ``walk_slab``: ``out (batch, pattern, order, y, x)``, the azimuthal fields and photons per batch."""
     per_batch = max(1, int(photons) // batches)
     (ex, ey), (tx, ty) = geometry.local_entry()
@@ -282,8 +280,8 @@ def _tally(sigma_t, geometry, slab, g, bounces, table, photons, seeds, batches, 
     fields = np.zeros((batches, n_fields, int(n_angles), geometry.ny, geometry.nx) if n_fields > 0 else (batches, 0, 1, 1, 1))
     wx, wy = geometry.direction
     walk_slab(seeds.generate_state(batches, dtype=np.uint64), per_batch, (ex, ey, tx, ty, geometry.entry_length), wx, wy,
-              w0, (z0, z1), float(slab.height), float(sigma_t), float(g), float(slab.index), slab.seen_from,
-              float(roulette), geometry.nx, geometry.ny, table, out, fields, no_record())
+              w0, (z0, z1), float(slab.height), float(sigma_t), float(g), float(slab.index), slab.seen_from, geometry.nx,
+              geometry.ny, table, out, fields, no_record())
     return out, fields, per_batch
 
 
@@ -301,7 +299,7 @@ def _coarser(medium, geometry, slab, factor):
 
 
 def render_slab(medium, geometry, *, slab, bounces=6, pattern=None, photons=1_000_000, seed=0, batches=16,
-                exact_first=True, lightfields=0, n_angles=32, tail=None, keep_batches=False, roulette=ROULETTE):
+                exact_first=True, lightfields=0, n_angles=32, tail=None, keep_batches=False):
     """Bounce images of the slab at ``sigma_s = 1``: ``I_1`` exact, ``I_2..I_K`` by Monte Carlo.
 
     Parameters
@@ -330,15 +328,11 @@ def render_slab(medium, geometry, *, slab, bounces=6, pattern=None, photons=1_00
         ``(k0, share)``: trace orders beyond ``k0`` with only ``share`` of
         the photons, in a second run on a stream of its own. The high
         orders hold little of the light and cost most of the collisions
-        (even with the roulette), so this buys speed for some noise where
-        it matters least; both runs keep common random numbers.
+        (every photon makes all ``bounces``), so this buys speed for some
+        noise where it matters least; both runs keep common random numbers.
     keep_batches : bool
         Keep each batch's images (``SlabBounces.batch_images``, float32), for
         the noise of whatever is computed from them (a jackknife).
-    roulette : float
-        A weight under this share of its order's mean plays Russian
-        roulette (docs/model.md; 0: never, every photon makes all
-        ``bounces``). Only the noise and the time depend on it.
 
     Returns
     -------
@@ -352,10 +346,10 @@ def render_slab(medium, geometry, *, slab, bounces=6, pattern=None, photons=1_00
     head = bounces if tail is None else max(1, min(bounces, int(tail[0])))
     n_fields = min(int(lightfields), head - 1)
     out, fields, per_batch = _tally(sigma_t, geometry, slab, g, head, table, photons, np.random.SeedSequence(int(seed)),
-                                    batches, n_fields, n_angles, roulette)
+                                    batches, n_fields, n_angles)
     if head < bounces:
         rest, _, _ = _tally(sigma_t, geometry, slab, g, bounces, table, max(batches, int(photons * tail[1])),
-                            np.random.SeedSequence([int(seed), 1]), batches, 0, n_angles, roulette)
+                            np.random.SeedSequence([int(seed), 1]), batches, 0, n_angles)
         out = np.concatenate([out, rest[:, :, head:]], axis=2)
     wx, wy = geometry.direction
     # albedo 1 makes order k the image at sigma_s = sigma_t: divide by sigma_t^k for sigma_s = 1
