@@ -152,8 +152,8 @@ def test_the_final_fit_is_pulled_toward_its_anchor_less_than_one_anchor_is():
     # from it). Started at g = -0.2 and +0.2 (truth 0), Gauss-Newton from one anchor ends 0.21-0.27 apart
     # (seeds 1-6 of the model); the fit anchored anew at every step ends closer, 0.04-0.19 apart (0.15 of the one
     # anchor's for this seed). It is not free of the pull: in this regime, 2e5 photons, its ends lie 1.1-7.0 of
-    # the model's standard deviations apart (docs/validation.md; this test held them to 2.5, which seed 1 alone
-    # of the six met), so the test holds it to less than 0.8 of the one anchor's gap.
+    # the model's standard deviations apart (docs/validation.md; this test held them to 2.5, which seeds 1 and 6
+    # alone of the six met), so the test holds it to less than 0.8 of the one anchor's gap.
     from scatterscope.fit import SlabCaptureModel, corrected, objective
     patterns = [Pattern(1.0, 0.0, blur=0.3), Pattern(1.0, 1.0, blur=0.3)]
     sigma_t, sigma_s = 0.3, 0.27
