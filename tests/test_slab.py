@@ -10,7 +10,7 @@ import tifffile
 
 from scatterscope import Geometry, Medium
 from scatterscope.phase import henyey_greenstein
-from scatterscope.transport.slab import Slab, render_slab, slab_orders, slab_single
+from scatterscope.transport.slab import Slab, render_slab, slab_orders, slab_second, slab_single
 
 GEO = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), 0.0)
 
@@ -239,6 +239,56 @@ def test_slab_reproduces_the_mitsuba_bounces(mitsuba, case):
     for k in range(4):
         ratio = ours[k + 1].sum() / ours[k].sum()
         assert ratio == pytest.approx(truth[k + 1].sum() / truth[k].sum(), rel=0.03)
+
+
+@pytest.mark.parametrize("case", ["milk-a", "milk-b"])
+def test_the_deterministic_second_order_reproduces_mitsubas(mitsuba, case):
+    # slab_second shares no code with the Monte Carlo but the beam's fluence and HG: Mitsuba's I_2 against it,
+    # the same window as above. Measured: the sums' ratio 1.0000 (milk-a) and 0.9988 (milk-b), the relative L2
+    # difference 0.0299 and 0.0551 where Mitsuba's own noise is 0.0296 and 0.0548 (a model error of 0.004-0.006).
+    truth_json = json.loads((mitsuba / case / "truth" / "truth.json").read_text())
+    px = truth_json["pixel_size_mm"]
+    slab = Slab(truth_json["H_mm"] / px, tuple(v / px for v in truth_json["light"]["sheet_z_mm"]))
+    medium = Medium(truth_json["sigma_t_per_px"], truth_json["albedo"], truth_json["g"])
+    truth = tifffile.imread(mitsuba / case / "truth" / "bounce_2.tiff")
+    ours = slab_second(medium, GEO, slab=slab)
+    window, smooth = (slice(8, 52), slice(0, 16)), (slice(16, 44), slice(0, 16))
+    assert truth[window].sum() / ours[window].sum() == pytest.approx(1.0, abs=0.01)
+    diff = np.linalg.norm(ours[smooth] - truth[smooth]) / np.linalg.norm(truth[smooth])
+    assert math.sqrt(max(diff**2 - mitsuba_noise(truth, *smooth) ** 2, 0.0)) < 0.02
+
+
+def _block_sums(image, side=4):
+    rows, cols = image.shape[-2] // side, image.shape[-1] // side
+    return image[..., :rows * side, :cols * side].reshape(*image.shape[:-2], rows, side, cols, side).sum(axis=(-3, -1))
+
+
+@pytest.mark.parametrize("g, index, direction, pattern", [(0.3, 1.0, 0.0, (4.0, 2.0, "stripes")),
+                                                          (0.3, 1.33, 20.0, (4.0, 2.0, "stripes")),
+                                                          (0.8, 1.0, 0.0, (4.0, 2.0, "stripes")),
+                                                          (0.0, 1.33, 0.0, (8.0, 0.0, "sine"))])
+def test_the_deterministic_second_order_matches_the_monte_carlo(g, index, direction, pattern):
+    # The Monte Carlo's I_2 (4e6 photons, 32 batches) against slab_second, on 4 x 4 blocks (a pixel's next events
+    # at g 0.8 are skewed: their mean lies above most draws'). Measured over seeds 0-2: the sums within 1.8 of
+    # their standard error, the blocks' z-scores' rms 0.83-1.28. Broken on purpose: without the Fresnel
+    # reflection the sums at index 1.33 fall 2.3 % short (23 standard errors); with each pixel's source at its
+    # centre (sub=1) three cases of four fail (sums 4.1-7.0 standard errors off, or the blocks' rms 3.0-3.9).
+    from scatterscope import Pattern
+    geo = Geometry((0, 0, 80, 60), ((0.0, 10.0), (0.0, 50.0)), direction)
+    slab, medium, lit = Slab(8.0, (3.0, 5.0), index=index), Medium(0.25, 0.8, g), Pattern(*pattern)
+    mc = render_slab(medium, geo, slab=slab, bounces=2, pattern=lit, photons=4_000_000, seed=0, batches=32,
+                     keep_batches=True)
+    ours = _block_sums(slab_second(medium, geo, slab=slab, pattern=lit) / medium.sigma_s**2)
+    batches = _block_sums(mc.batch_images[:, 1].astype(float))
+    mean, stderr = batches.mean(axis=0), batches.std(axis=0, ddof=1) / math.sqrt(len(batches))
+    assert abs(ours.sum() - mean.sum()) < 4.0 * math.sqrt((stderr**2).sum())
+    used = mean > 0.02 * mean.max()
+    assert np.sqrt(np.mean(((ours - mean)[used] / stderr[used]) ** 2)) < 1.5
+
+
+def test_the_deterministic_second_order_refuses_a_camera():
+    with pytest.raises(ValueError, match="overhead"):
+        slab_second(Medium(0.25, 0.8, 0.3), GEO, slab=Slab(8.0, (3.0, 5.0), camera=(40.0, 30.0, 200.0)))
 
 
 @pytest.mark.parametrize("case, medium, measured", [("milk-a", Medium(0.25, 0.8, 0.3), 2.24),

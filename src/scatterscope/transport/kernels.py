@@ -5,7 +5,8 @@ flight through the tank to the next collision (``fly``, with the walls
 ``exit_distance`` and the surface's ``fresnel``), its turn at a collision
 (``turn``), and the slab's photon loop (``walk_slab``), which tallies
 either images or the collisions kept for reweighting, from the same
-streams. The HG kernels are in ``phase.py`` and the patterns' in
+streams; and the deterministic kernel of the slab's second order
+(``cast_second``). The HG kernels are in ``phase.py`` and the patterns' in
 ``patterns.py``, each beside the NumPy function it is tested against. A GPU
 backend would sit beside this module with the same functions.
 """
@@ -21,7 +22,7 @@ from ..patterns import irradiance
 from ..phase import hg, sample_hg
 
 __all__ = ["GONE", "OUTSIDE", "OVERHEAD", "uniform", "exit_distance", "fresnel", "turn", "fly", "toward_camera",
-           "walk_slab", "no_record", "no_images"]
+           "walk_slab", "no_record", "no_images", "cast_second"]
 
 GONE = -2  # walk_slab's record: the photon has left, no later collision
 OUTSIDE = -1  # a collision outside every pixel: not tallied
@@ -253,3 +254,80 @@ def no_record():
 def no_images():
     """``walk_slab``'s ``patterns``, ``images`` and ``fields`` when it records the collisions."""
     return np.empty((0, 4)), np.empty((0, 0, 0, 0, 0)), np.empty((0, 0, 1, 0, 0))
+
+
+@njit(parallel=True, cache=True)
+def cast_second(kernel, directions, heights, weights, wx, wy, h, sigma_t, g, index):
+    """The second order's response to unit sources in the sheet, by rays: ``kernel[t, j, i, dy, dx]`` adds, over
+    thread ``t``'s share of the rays, the next event toward an overhead camera of light scattered once at the
+    centre ``((i + 0.5) / n, (j + 0.5) / n)`` of pixel ``(0, 0)``'s sub-cell (``n`` a side), in the pixel
+    ``(dx, dy)`` away (indices from the kernel's centre, ``(rows // 2, cols // 2)``).
+
+    A ray leaves each sub-cell at each of ``heights`` (quadrature ``weights``, px) in each of ``directions``
+    (unit vectors, ``4 pi / count`` sr each), carrying ``p(beam . d)``, ``(wx, wy)`` the beam; along it the light
+    still unscattered, ``exp(-sigma_t s)``, scatters again toward the camera, ``p(d_z) exp(-sigma_t (H - z))``
+    per unit length, summed exactly over each pixel's stretch of it. Below a refractive surface (``index > 1``)
+    a ray reaching it goes on reflected, times the Fresnel reflectance; the floor ends it. Both scattering points
+    lie in the tank, so the straight path between them does: the walls need no test. Units: px (a unit source;
+    ``sigma_s = 1``).
+    """
+    n = kernel.shape[1]
+    share = 4.0 * math.pi / directions.shape[0]
+    threads = kernel.shape[0]
+    for t in prange(threads):
+        for d in range(t, directions.shape[0], threads):
+            ox, oy, oz = directions[d, 0], directions[d, 1], directions[d, 2]
+            first = share * hg(wx * ox + wy * oy, g)
+            rho = math.sqrt(ox * ox + oy * oy)
+            for iz in range(heights.size):
+                for j in range(n):
+                    for i in range(n):
+                        _second_ray(kernel[t, j, i], (i + 0.5) / n, (j + 0.5) / n, heights[iz], ox, oy, oz, rho,
+                                    first * weights[iz], h, sigma_t, g, index)
+    return kernel
+
+
+@njit(cache=True)
+def _second_ray(out, x, y, z, ox, oy, oz, rho, w, h, sigma_t, g, index):
+    """One ray of ``cast_second`` from ``(x, y, z)`` (x, y within pixel (0, 0)), through the pixels' columns."""
+    rows, cols = out.shape
+    cy, cx = rows // 2, cols // 2
+    s, ix, iy = 0.0, 0, 0
+    hx, hy = (ox / rho, oy / rho) if rho > 1e-12 else (0.0, 0.0)
+    leg_s, leg_z = 0.0, z  # where the leg began: length along the ray and height
+    while True:  # legs: up to the surface (and reflected) or down to the floor
+        if oz > 1e-12:
+            end = leg_s + (h - leg_z) / oz
+        elif oz < -1e-12:
+            end = leg_s + leg_z / -oz
+        else:
+            end = math.inf
+        a = sigma_t * (1.0 - oz)
+        scale = w * hg(oz, g) * math.exp(-sigma_t * (h - leg_z + oz * leg_s))
+        while s < end and a * s < 36.0:
+            if rho > 1e-12:
+                tx = (ix + 1.0 - x) / hx if hx > 0.0 else ((x - ix) / -hx if hx < 0.0 else math.inf)
+                ty = (iy + 1.0 - y) / hy if hy > 0.0 else ((y - iy) / -hy if hy < 0.0 else math.inf)
+                cross = min(tx, ty) / rho
+            else:
+                tx = ty = cross = math.inf
+            s2 = min(s + cross, end)
+            j, i = cy + iy, cx + ix
+            if not (0 <= j < rows and 0 <= i < cols):
+                return
+            out[j, i] += scale * ((math.exp(-a * s) - math.exp(-a * s2)) / a if a > 1e-12 else s2 - s)
+            x, y, s = x + (s2 - s) * rho * hx, y + (s2 - s) * rho * hy, s2
+            if s >= end:
+                break
+            if tx <= ty:  # onto the next column's edge exactly
+                ix += 1 if hx > 0.0 else -1
+                x = float(ix) if hx > 0.0 else ix + 1.0
+            else:
+                iy += 1 if hy > 0.0 else -1
+                y = float(iy) if hy > 0.0 else iy + 1.0
+        if s < end or oz <= 0.0 or index == 1.0:
+            return
+        w *= fresnel(oz, index)
+        if w <= 0.0:
+            return
+        leg_s, leg_z, oz = end, h, -oz

@@ -29,6 +29,11 @@ shifted (parallax).
   and the beam's fluence where the line crosses height ``z`` (Gauss-Legendre
   in ``z``, the fluence bilinear in its logarithm), ``theta`` between the
   beam and the line, ``theta_z`` between the line and ``+z``;
+- ``I_2`` deterministically (``slab_second``, overhead cameras): the beam's
+  fluence convolved with the second order's response to a source in one
+  pixel, cast by rays (``kernels.cast_second``): exact but for the
+  directions' quadrature and the source's spread within a pixel; an
+  independent check of the Monte Carlo's second order;
 - ``I_k`` by Monte Carlo (``render_slab``): photons start on the lit rays
   at heights uniform in the sheet; every flight is a forced collision
   (the weight takes the probability of colliding before the walls), and at
@@ -49,16 +54,17 @@ from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
+from numba import get_num_threads
 
 from ..geometry import Geometry
 from ..limits import check_memory
 from ..medium import Medium, bounce_weights
 from ..phase import henyey_greenstein
 from .beam import beam_fluence
-from .kernels import OVERHEAD, fresnel, no_record, walk_slab
+from .kernels import OVERHEAD, cast_second, fresnel, no_record, walk_slab
 from .solver import BounceImages
 
-__all__ = ["Slab", "SlabBounces", "slab_single", "single_unit", "render_slab", "slab_orders"]
+__all__ = ["Slab", "SlabBounces", "slab_single", "slab_second", "single_unit", "render_slab", "slab_orders"]
 
 
 @dataclass(frozen=True)
@@ -198,6 +204,59 @@ def slab_single(medium, geometry, *, slab, pattern=None):
     """``I_1`` of the slab in closed form, region-local (ny, nx); radiance per unit irradiance."""
     fluence = beam_fluence(medium, geometry, pattern=pattern)[None]
     return medium.sigma_s * single_unit(medium.sigma_t, medium.g, geometry, slab, fluence)[0]
+
+
+def slab_second(medium, geometry, *, slab, pattern=None, directions=8192, sub=4, heights=4):
+    """``I_2`` of the slab seen from overhead, region-local (ny, nx); radiance per unit irradiance.
+
+    A horizontal shift moves the whole tank's second order with it: both
+    scattering points lie in the tank, so the straight path between them
+    does, and the walls only bound where the points may be. ``I_2`` is then
+    the beam's fluence in the sheet, on ``sub x sub`` cells of each pixel
+    (``beam_fluence`` on a grid ``sub`` times finer), convolved with the
+    response to a unit source in each cell (``kernels.cast_second``: from its
+    centre, at ``heights`` Gauss-Legendre nodes of the sheet, ``directions``
+    rays on a Fibonacci sphere each). Its error is the directions'
+    quadrature and the source's spread within a cell (docs/benchmarks.md).
+
+    Parameters
+    ----------
+    medium : Medium
+        ``sigma_t`` (1/px), ``albedo`` and the 3-D HG's ``g``.
+    geometry : Geometry
+    slab : Slab
+        Seen from overhead (``camera`` None); any surface ``index``.
+    pattern : Pattern, optional
+        Lit entry rays; all by default.
+    directions, sub, heights : int
+        The rays' quadrature.
+    """
+    from scipy import signal
+
+    if slab.camera is not None:
+        raise ValueError("slab_second sees the slab from overhead: its camera must be None")
+    n, ny, nx = int(sub), geometry.ny, geometry.nx
+    shape = (get_num_threads(), n, n, 2 * ny - 1, 2 * nx - 1)
+    check_memory(8 * math.prod(shape), "the second order's kernel")
+    fine_medium, fine_geometry, _ = _coarser(medium, geometry, slab, 1.0 / n)
+    fine = beam_fluence(fine_medium, fine_geometry, pattern=None if pattern is None else pattern.scaled(n)) / n**2
+    z0, z1 = slab.band
+    nodes, weights = np.polynomial.legendre.leggauss(int(heights))
+    wx, wy = geometry.direction
+    kernel = cast_second(np.zeros(shape), _sphere(int(directions)), (z0 + z1) / 2 + (z1 - z0) / 2 * nodes,
+                         (z1 - z0) / 2 * weights, wx, wy, float(slab.height), float(medium.sigma_t), float(medium.g),
+                         float(slab.index)).sum(axis=0)
+    whole = sum(signal.fftconvolve(fine[j::n, i::n], kernel[j, i], mode="full") for j in range(n) for i in range(n))
+    return medium.sigma_s ** 2 * slab.camera_transmittance * whole[ny - 1:2 * ny - 1, nx - 1:2 * nx - 1]
+
+
+def _sphere(n):
+    """``n`` unit vectors spread evenly over the sphere (a Fibonacci lattice), ``(n, 3)``."""
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    phi = math.pi * (3.0 - math.sqrt(5.0)) * i
+    r = np.sqrt(1.0 - z * z)
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
 @dataclass(frozen=True, eq=False)
