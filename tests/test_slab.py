@@ -270,7 +270,7 @@ def _block_sums(image, side=4):
 def test_the_deterministic_second_order_matches_the_monte_carlo(g, index, direction, pattern):
     # The Monte Carlo's I_2 (4e6 photons, 32 batches) against slab_second, on 4 x 4 blocks (a pixel's next events
     # at g 0.8 are skewed: their mean lies above most draws'). Measured over seeds 0-2: the sums within 1.8 of
-    # their standard error, the blocks' z-scores' rms 0.83-1.28. Broken on purpose: without the Fresnel
+    # their standard error, the blocks' z-scores' rms 0.79-1.24. Broken on purpose: without the Fresnel
     # reflection the sums at index 1.33 fall 2.3 % short (23 standard errors); with each pixel's source at its
     # centre (sub=1) three cases of four fail (sums 4.1-7.0 standard errors off, or the blocks' rms 3.0-3.9).
     from scatterscope import Pattern

@@ -257,19 +257,19 @@ def no_images():
 
 
 @njit(parallel=True, cache=True)
-def cast_second(kernel, directions, heights, weights, wx, wy, h, sigma_t, g, index):
+def cast_second(kernel, directions, heights, weights, points, wx, wy, h, sigma_t, g, index):
     """The second order's response to unit sources in the sheet, by rays: ``kernel[t, j, i, dy, dx]`` adds, over
-    thread ``t``'s share of the rays, the next event toward an overhead camera of light scattered once at the
-    centre ``((i + 0.5) / n, (j + 0.5) / n)`` of pixel ``(0, 0)``'s sub-cell (``n`` a side), in the pixel
-    ``(dx, dy)`` away (indices from the kernel's centre, ``(rows // 2, cols // 2)``).
+    thread ``t``'s share of the rays, the next event toward an overhead camera of light scattered once in
+    sub-cell ``(i, j)`` of pixel ``(0, 0)`` (``n`` a side, ``points x points`` sources spread over it), in the
+    pixel ``(dx, dy)`` away (indices from the kernel's centre, ``(rows // 2, cols // 2)``).
 
-    A ray leaves each sub-cell at each of ``heights`` (quadrature ``weights``, px) in each of ``directions``
+    A ray leaves each source at each of ``heights`` (quadrature ``weights``, px) in each of ``directions``
     (unit vectors, ``4 pi / count`` sr each), carrying ``p(beam . d)``, ``(wx, wy)`` the beam; along it the light
     still unscattered, ``exp(-sigma_t s)``, scatters again toward the camera, ``p(d_z) exp(-sigma_t (H - z))``
-    per unit length, summed exactly over each pixel's stretch of it. Below a refractive surface (``index > 1``)
-    a ray reaching it goes on reflected, times the Fresnel reflectance; the floor ends it. Both scattering points
-    lie in the tank, so the straight path between them does: the walls need no test. Units: px (a unit source;
-    ``sigma_s = 1``).
+    per unit length, summed exactly over each pixel's stretch of it, until that is under ``exp(-18)`` of the
+    start. Below a refractive surface (``index > 1``) a ray reaching it goes on reflected, times the Fresnel
+    reflectance; the floor ends it. Both scattering points lie in the tank, so the straight path between them
+    does: the walls need no test. Units: px (a unit source; ``sigma_s = 1``).
     """
     n = kernel.shape[1]
     share = 4.0 * math.pi / directions.shape[0]
@@ -280,16 +280,20 @@ def cast_second(kernel, directions, heights, weights, wx, wy, h, sigma_t, g, ind
             first = share * hg(wx * ox + wy * oy, g)
             rho = math.sqrt(ox * ox + oy * oy)
             for iz in range(heights.size):
+                w = first * weights[iz] / (points * points)
                 for j in range(n):
                     for i in range(n):
-                        _second_ray(kernel[t, j, i], (i + 0.5) / n, (j + 0.5) / n, heights[iz], ox, oy, oz, rho,
-                                    first * weights[iz], h, sigma_t, g, index)
+                        for b in range(points):
+                            for a in range(points):
+                                _second_ray(kernel[t, j, i], (i + (a + 0.5) / points) / n,
+                                            (j + (b + 0.5) / points) / n, heights[iz], ox, oy, oz, rho, w, h, sigma_t,
+                                            g, index)
     return kernel
 
 
 @njit(cache=True)
 def _second_ray(out, x, y, z, ox, oy, oz, rho, w, h, sigma_t, g, index):
-    """One ray of ``cast_second`` from ``(x, y, z)`` (x, y within pixel (0, 0)), through the pixels' columns."""
+    """One ray of ``cast_second`` from ``(x, y, z)`` (x, y within pixel (0, 0)) through the pixels' columns."""
     rows, cols = out.shape
     cy, cx = rows // 2, cols // 2
     s, ix, iy = 0.0, 0, 0
@@ -303,8 +307,9 @@ def _second_ray(out, x, y, z, ox, oy, oz, rho, w, h, sigma_t, g, index):
         else:
             end = math.inf
         a = sigma_t * (1.0 - oz)
-        scale = w * hg(oz, g) * math.exp(-sigma_t * (h - leg_z + oz * leg_s))
-        while s < end and a * s < 36.0:
+        depth = h - leg_z + oz * leg_s  # the next event's attenuation to s: exp(-sigma_t (depth + (1 - oz) s))
+        scale = w * hg(oz, g) * math.exp(-sigma_t * depth)
+        while s < end and sigma_t * depth + a * s < 18.0:
             if rho > 1e-12:
                 tx = (ix + 1.0 - x) / hx if hx > 0.0 else ((x - ix) / -hx if hx < 0.0 else math.inf)
                 ty = (iy + 1.0 - y) / hy if hy > 0.0 else ((y - iy) / -hy if hy < 0.0 else math.inf)

@@ -206,7 +206,7 @@ def slab_single(medium, geometry, *, slab, pattern=None):
     return medium.sigma_s * single_unit(medium.sigma_t, medium.g, geometry, slab, fluence)[0]
 
 
-def slab_second(medium, geometry, *, slab, pattern=None, directions=8192, sub=4, heights=4):
+def slab_second(medium, geometry, *, slab, pattern=None, directions=2048, sub=4, heights=2, points=2):
     """``I_2`` of the slab seen from overhead, region-local (ny, nx); radiance per unit irradiance.
 
     A horizontal shift moves the whole tank's second order with it: both
@@ -214,10 +214,14 @@ def slab_second(medium, geometry, *, slab, pattern=None, directions=8192, sub=4,
     does, and the walls only bound where the points may be. ``I_2`` is then
     the beam's fluence in the sheet, on ``sub x sub`` cells of each pixel
     (``beam_fluence`` on a grid ``sub`` times finer), convolved with the
-    response to a unit source in each cell (``kernels.cast_second``: from its
-    centre, at ``heights`` Gauss-Legendre nodes of the sheet, ``directions``
-    rays on a Fibonacci sphere each). Its error is the directions'
-    quadrature and the source's spread within a cell (docs/benchmarks.md).
+    response to a unit source in each cell (``kernels.cast_second``: from
+    ``points x points`` points of it, at ``heights`` Gauss-Legendre nodes of
+    the sheet, ``directions`` rays on a Fibonacci sphere each). Against 32 x 32
+    points a pixel, 8192 directions and 4 heights, the defaults' 4 x 4 px
+    block sums came out within 0.23 % rms (0.63 % at most) at ``g`` 0.8, within
+    0.02 % at ``g`` 0 and 0.3, their whole sums within 0.015 %
+    (docs/benchmarks.md): what is left is mostly where in a cell the light
+    scatters first, which matters most for a forward-peaked ``g``.
 
     Parameters
     ----------
@@ -244,7 +248,7 @@ def slab_second(medium, geometry, *, slab, pattern=None, directions=8192, sub=4,
     nodes, weights = np.polynomial.legendre.leggauss(int(heights))
     wx, wy = geometry.direction
     kernel = cast_second(np.zeros(shape), _sphere(int(directions)), (z0 + z1) / 2 + (z1 - z0) / 2 * nodes,
-                         (z1 - z0) / 2 * weights, wx, wy, float(slab.height), float(medium.sigma_t), float(medium.g),
+                         (z1 - z0) / 2 * weights, int(points), wx, wy, float(slab.height), float(medium.sigma_t), float(medium.g),
                          float(slab.index)).sum(axis=0)
     whole = sum(signal.fftconvolve(fine[j::n, i::n], kernel[j, i], mode="full") for j in range(n) for i in range(n))
     return medium.sigma_s ** 2 * slab.camera_transmittance * whole[ny - 1:2 * ny - 1, nx - 1:2 * nx - 1]
