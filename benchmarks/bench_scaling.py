@@ -13,9 +13,10 @@ sizes. ``--baseline K ...`` also analyses those sizes with ``--binning 1``
 
     python benchmarks/bench_scaling.py [--runs 3] [--factors 1 2 4 8 16] [--baseline 2] [--report]
 
-A camera-sized capture, 20 images of 4000 x 3000 px in 16-bit PNG:
+A camera-sized capture, 20 images of 4000 x 3000 px in 16-bit PNG (``--slab``: a capture of the slab model
+instead, a tank 4 mm deep lit between 1.5 and 2.5 mm, by its Monte Carlo):
 
-    python benchmarks/bench_scaling.py --runs 1 --factors 50 --shifts 19 --png --report
+    python benchmarks/bench_scaling.py --runs 1 --factors 50 --shifts 19 --png --report [--slab]
 """
 
 from __future__ import annotations
@@ -97,14 +98,16 @@ def main():
     p.add_argument("--report", action="store_true", help="write the report and figures too")
     p.add_argument("--shifts", type=int, default=8, help="pattern images of the capture (a full image besides)")
     p.add_argument("--png", action="store_true", help="16-bit PNG images (default TIFF)")
+    p.add_argument("--slab", action="store_true", help="simulate the slab model (a 4 mm tank) instead of the plane")
     args = p.parse_args()
+    tank = ["--model", "slab", "--height", "4", "--sheet", "1.5,2.5"] if args.slab else []
     print("| capture (px) | binning | analysed grid | wall s (median) | peak MB (median) | sigma_t 1/mm [95 %] | albedo | g |"
           " time exponent | memory exponent |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         assert cli(["simulate", "--sigma-t", "0.3", "--albedo", "0.8", "--g", "0.3", "--size", "80x60", "--width", "8",
-                    "--shifts", str(args.shifts), "--seed", "1", "--out", str(root / "base")]) == 0
+                    "--shifts", str(args.shifts), "--seed", "1", "--out", str(root / "base"), *tank]) == 0
         base = read_capture(root / "base")
         previous = None
         for k in args.factors:

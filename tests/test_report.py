@@ -115,3 +115,75 @@ def test_the_cameras_centre_is_recorded_and_summarised():
               "channels": [], "camera": seen["slab", False]}
     assert ("the camera's centre at 10, 7.5 mm on the grid, 150 mm above the board: the model viewed every pixel "
             "along its line toward the centre") in summary_text(record)
+
+
+def _pid_job(path):
+    import os
+
+    def job():
+        path.write_text(str(os.getpid()))
+    return job
+
+
+def test_the_figures_drawn_beside_a_fork_are_those_drawn_one_by_one(analysis, tmp_path):
+    import shutil
+
+    from scatterscope.report import _beside_a_fork, _figures
+
+    record = json.loads((analysis / "result.json").read_text())
+    folders = [shutil.copytree(analysis, tmp_path / name) for name in ("alone", "forked")]
+    for folder in folders:
+        shutil.rmtree(folder / "figures")
+    _figures(folders[0], record)
+    _figures(folders[1], record, draw=_beside_a_fork)
+    for stem in ("separation", "attenuation", "bounce_profiles", "lightfields", "landscape"):
+        assert (folders[1] / "figures" / f"{stem}.png").read_bytes() == (folders[0] / "figures" / f"{stem}.png").read_bytes()
+
+
+def test_every_other_figure_is_drawn_in_a_child_and_the_rest_here(tmp_path):
+    import os
+
+    from scatterscope.report import _beside_a_fork
+
+    paths = [tmp_path / f"job{i}" for i in range(5)]
+    _beside_a_fork([_pid_job(p) for p in paths], beside=[_pid_job(tmp_path / "beside")])
+    pids = [int(p.read_text()) for p in paths]
+    here = os.getpid()
+    assert pids[1] == pids[3] == here == int((tmp_path / "beside").read_text())
+    assert pids[0] == pids[2] == pids[4] != here
+
+
+def test_a_childs_failed_figures_are_drawn_again_here(tmp_path):
+    import os
+
+    from scatterscope.report import _beside_a_fork
+
+    here = os.getpid()
+
+    def fails_in_a_child():
+        if os.getpid() != here:
+            raise RuntimeError("a child's figure failed")
+        (tmp_path / "drawn").write_text("here")
+
+    _beside_a_fork([fails_in_a_child, _pid_job(tmp_path / "other")])
+    assert (tmp_path / "drawn").read_text() == "here"
+
+
+def test_a_failure_here_ends_the_child_first(tmp_path):
+    import os
+    import time
+
+    from scatterscope.report import _beside_a_fork
+
+    def slow():
+        time.sleep(30)
+        (tmp_path / "late").write_text("the child outlived its parent's failure")
+
+    def fails():
+        raise ValueError("a figure failed")
+
+    with pytest.raises(ValueError, match="a figure failed"):
+        _beside_a_fork([slow, fails])
+    with pytest.raises(ChildProcessError):  # the child was killed and reaped: no process of this one is left
+        os.waitpid(-1, os.WNOHANG)
+    assert not (tmp_path / "late").exists()

@@ -155,8 +155,13 @@ def summary_text(record, truth=None):
     return "\n".join(lines)
 
 
-def _figures(folder, record):
-    """Every figure of the report for each channel, into ``folder/figures``; returns ``{channel: [(title, stem)]}``."""
+def _figures(folder, record, draw=None):
+    """Every figure of the report for each channel, into ``folder/figures``; returns ``{channel: [(title, stem)]}``.
+
+    ``draw(jobs)`` runs the figures, each a callable; by default one after another, here.
+    """
+    import functools
+
     import h5py
     import tifffile
 
@@ -170,31 +175,87 @@ def _figures(folder, record):
     out.mkdir(exist_ok=True)
     read = lambda name: np.atleast_3d(tifffile.imread(folder / name))  # noqa: E731 (rows, cols, channels)
     captured, single, multiple = read("capture_image.tiff"), read("single.tiff"), read("multiple.tiff")
-    made = {}
+    made, jobs = {}, []
+
+    def add(title, stem, plot, *args):
+        stems.append((title, stem))
+        jobs.append(functools.partial(plot, *args[:-1], out / stem, *args[-1]))
+
     for c, ch in enumerate(record["channels"]):
         tag = "" if len(record["channels"]) == 1 else f"_{'RGB'[c]}"
         bounces = np.stack([read(f"bounce_{k}.tiff")[..., c] for k in range(1, ch["bounces"] + 1)])
-        stems = []
-        viz.plot_separation(captured[..., c], single[..., c], multiple[..., c], out / f"separation{tag}")
-        stems.append(("Separation (Fig. 16)", f"separation{tag}"))
+        stems = made[c] = []
+        add("Separation (Fig. 16)", f"separation{tag}", viz.plot_separation, captured[..., c], single[..., c],
+            multiple[..., c], ())
         att, prof = ch["attenuation"], ch["attenuation"]["profile"]
-        viz.plot_attenuation(np.array(prof["distance_px"]) * px, prof["mean_single"], att["sigma_t"],
-                             att["c"], att["interval_95"], out / f"attenuation{tag}", length)
-        stems.append(("Attenuation along the rays (Fig. 17)", f"attenuation{tag}"))
+        add("Attenuation along the rays (Fig. 17)", f"attenuation{tag}", viz.plot_attenuation,
+            np.array(prof["distance_px"]) * px, prof["mean_single"], att["sigma_t"], att["c"], att["interval_95"], (length,))
         d, profiles = viz.bounce_profiles(bounces, geo)
-        viz.plot_bounce_profiles(d * px, profiles, out / f"bounce_profiles{tag}", length)
-        stems.append(("Per-bounce profiles (Fig. 18)", f"bounce_profiles{tag}"))
+        add("Per-bounce profiles (Fig. 18)", f"bounce_profiles{tag}", viz.plot_bounce_profiles, d * px, profiles, (length,))
         name = folder / ("lightfield.h5" if len(record["channels"]) == 1 else f"lightfield{tag}.h5")
         if name.is_file():
             with h5py.File(name) as f:
-                viz.plot_lightfields(f["images"][:], f["L"][:], f["theta"][:], out / f"lightfields{tag}")
-            stems.append(("Per-bounce light fields (Figs. 19-20)", f"lightfields{tag}"))
+                fields = f["images"][:], f["L"][:], f["theta"][:]
+            add("Per-bounce light fields (Figs. 19-20)", f"lightfields{tag}", viz.plot_lightfields, *fields, ())
         land = ch["landscape"]
-        viz.plot_landscape(land["g"], land["sigma_s"], np.array(land["relative_misfit"]), (ch["g"], ch["sigma_s"]),
-                           out / f"landscape{tag}", record["unit"])
-        stems.append(("Fit landscape of Eq. (10)", f"landscape{tag}"))
-        made[c] = stems
+        add("Fit landscape of Eq. (10)", f"landscape{tag}", viz.plot_landscape, land["g"], land["sigma_s"],
+            np.array(land["relative_misfit"]), (ch["g"], ch["sigma_s"]), (record["unit"],))
+    (draw or _one_by_one)(jobs)
     return made
+
+
+def _one_by_one(jobs):
+    for job in jobs:
+        job()
+
+
+def _beside_a_fork(jobs, beside=()):
+    """Run ``jobs``, every other one in a forked process while this one runs the rest and then ``beside``; one by one
+    where there is no ``fork`` (not Linux).
+
+    Matplotlib holds the GIL while it draws, so threads gain nothing; the output stage runs on one core (milk-a:
+    1.0 of 2 cores over its 3.5-3.8 s, the figures 2.4-3.2 s of it). The child inherits pyplot, imported first,
+    and the data; it only draws and leaves by ``os._exit``, so it never unwinds this process's stack (its clean-up
+    of the output folder). Should it fail, its figures are drawn again here, where the error, if any, is raised;
+    should this process fail or be interrupted, the child is killed first.
+    """
+    import os
+    import signal
+    import sys
+
+    from .viz import _pyplot
+
+    if len(jobs) < 2 or not sys.platform.startswith("linux"):
+        _one_by_one([*jobs, *beside])
+        return
+    _pyplot()
+    child = os.fork()
+    if child == 0:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        code = 1
+        try:
+            _one_by_one(jobs[0::2])
+            code = 0
+        finally:
+            os._exit(code)
+    try:
+        _one_by_one([*jobs[1::2], *beside])
+        status = os.waitpid(child, 0)[1]
+    except BaseException:
+        _reap(child, signal.SIGKILL)
+        raise
+    if status != 0:
+        _one_by_one(jobs[0::2])
+
+
+def _reap(child, sig):
+    import contextlib
+    import os
+
+    with contextlib.suppress(ProcessLookupError, ChildProcessError):
+        os.kill(child, sig)
+        os.waitpid(child, 0)
 
 
 def build_report(folder):
@@ -207,11 +268,12 @@ def build_report(folder):
     from .viewer import build_viewer
 
     record = json.loads((folder / "result.json").read_text())
-    made = _figures(folder, record)
+    sizes = []
+    beside = [lambda: sizes.append(build_viewer(folder))] if (folder / "viewer.h5").is_file() else []
+    made = _figures(folder, record, draw=lambda jobs: _beside_a_fork(jobs, beside))
     viewer = ""
-    if (folder / "viewer.h5").is_file():
-        size = build_viewer(folder)
-        viewer = (f" The interactive <a href='viewer.html'>viewer</a> ({size / 1e6:.1f} MB) recombines the bounces "
+    if sizes:
+        viewer = (f" The interactive <a href='viewer.html'>viewer</a> ({sizes[0] / 1e6:.1f} MB) recombines the bounces "
                   "for any sigma_s and shows their angular distributions.")
     parts = [f"<h1>scatterscope analysis</h1><p>{html.escape(record['capture'])} &mdash; {record['estimator']} "
              f"separation, {record['model']} model, coefficients in {record['unit']}.{viewer}</p>"
