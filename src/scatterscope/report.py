@@ -217,7 +217,9 @@ def _beside_a_fork(jobs, beside=()):
     1.0 of 2 cores over its 3.5-3.8 s, the figures 2.4-3.2 s of it). The child inherits pyplot, imported first,
     and the data; it only draws and leaves by ``os._exit``, so it never unwinds this process's stack (its clean-up
     of the output folder). Should it fail, its figures are drawn again here, where the error, if any, is raised;
-    should this process fail or be interrupted, the child is killed first.
+    should this process fail or be interrupted, the child is killed first. (Python 3.12 and later warn, as a
+    ``DeprecationWarning``, of a fork beside threads: here the compiled kernels' idle workers, which the child
+    never calls.)
     """
     import os
     import signal
