@@ -244,8 +244,8 @@ def test_slab_reproduces_the_mitsuba_bounces(mitsuba, case):
 @pytest.mark.parametrize("case", ["milk-a", "milk-b"])
 def test_the_deterministic_second_order_reproduces_mitsubas(mitsuba, case):
     # slab_second shares no code with the Monte Carlo but the beam's fluence and HG: Mitsuba's I_2 against it,
-    # the same window as above. Measured: the sums' ratio 1.0000 (milk-a) and 0.9988 (milk-b), the relative L2
-    # difference 0.0299 and 0.0551 where Mitsuba's own noise is 0.0296 and 0.0548 (a model error of 0.004-0.006).
+    # the same window as above. Measured: the sums' ratio 1.0002 (milk-a) and 0.9989 (milk-b), the relative L2
+    # difference 0.0298 and 0.0551 where Mitsuba's own noise is 0.0296 and 0.0548 (a model error of 0.004-0.006).
     truth_json = json.loads((mitsuba / case / "truth" / "truth.json").read_text())
     px = truth_json["pixel_size_mm"]
     slab = Slab(truth_json["H_mm"] / px, tuple(v / px for v in truth_json["light"]["sheet_z_mm"]))
