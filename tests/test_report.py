@@ -187,3 +187,23 @@ def test_a_failure_here_ends_the_child_first(tmp_path):
     with pytest.raises(ChildProcessError):  # the child was killed and reaped: no process of this one is left
         os.waitpid(-1, os.WNOHANG)
     assert not (tmp_path / "late").exists()
+
+
+def test_a_child_that_draws_on_too_long_is_ended_and_its_figures_drawn_here(tmp_path, monkeypatch):
+    import os
+    import time
+
+    from scatterscope import report
+
+    monkeypatch.setattr(report, "CHILD_PATIENCE", 0.5)
+    here = os.getpid()
+
+    def stuck_in_a_child():
+        if os.getpid() != here:
+            time.sleep(60)  # a hang, as far as the parent can tell
+        (tmp_path / "drawn").write_text(str(os.getpid()))
+
+    report._beside_a_fork([stuck_in_a_child, _pid_job(tmp_path / "other")])
+    assert int((tmp_path / "drawn").read_text()) == here
+    with pytest.raises(ChildProcessError):
+        os.waitpid(-1, os.WNOHANG)

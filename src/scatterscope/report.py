@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 RESULT_FORMAT = "scatterscope-result/1"
@@ -216,8 +218,9 @@ def _beside_a_fork(jobs, beside=()):
     Matplotlib holds the GIL while it draws, so threads gain nothing; the output stage runs on one core (milk-a:
     1.0 of 2 cores over its 3.5-3.8 s, the figures 2.4-3.2 s of it). The child inherits pyplot, imported first,
     and the data; it only draws and leaves by ``os._exit``, so it never unwinds this process's stack (its clean-up
-    of the output folder). Should it fail, its figures are drawn again here, where the error, if any, is raised;
-    should this process fail or be interrupted, the child is killed first. (Python 3.12 and later warn, as a
+    of the output folder). Should it fail, or draw on ``CHILD_PATIENCE`` (at least; ten times this process's share)
+    after this one is done, its figures are drawn again here, where the error, if any, is raised; should this
+    process fail or be interrupted, the child is killed first. (Python 3.12 and later warn, as a
     ``DeprecationWarning``, of a fork beside threads: here the compiled kernels' idle workers, which the child
     never calls.)
     """
@@ -242,21 +245,39 @@ def _beside_a_fork(jobs, beside=()):
         finally:
             os._exit(code)
     try:
+        start = time.perf_counter()
         _one_by_one([*jobs[1::2], *beside])
-        status = os.waitpid(child, 0)[1]
+        done = _waited(child, time.perf_counter() + max(CHILD_PATIENCE, 10.0 * (time.perf_counter() - start)))
     except BaseException:
-        _reap(child, signal.SIGKILL)
+        _reap(child)
         raise
-    if status != 0:
+    if not done:
         _one_by_one(jobs[0::2])
 
 
-def _reap(child, sig):
-    import contextlib
+CHILD_PATIENCE = 30.0  # s past this process's own share: a child still drawing then is ended and its figures drawn here
+
+
+def _waited(child, deadline):
+    """Whether ``child`` ended well by ``deadline`` (``time.perf_counter``); one still running then is killed."""
     import os
 
+    while time.perf_counter() < deadline:
+        pid, status = os.waitpid(child, os.WNOHANG)
+        if pid:
+            return status == 0
+        time.sleep(0.005)
+    _reap(child)
+    return False
+
+
+def _reap(child):
+    import contextlib
+    import os
+    import signal
+
     with contextlib.suppress(ProcessLookupError, ChildProcessError):
-        os.kill(child, sig)
+        os.kill(child, signal.SIGKILL)
         os.waitpid(child, 0)
 
 
