@@ -232,8 +232,8 @@ def slab_second(medium, geometry, *, slab, pattern=None, directions=2048, sub=4,
         Seen from overhead (``camera`` None); any surface ``index``.
     pattern : Pattern, optional
         Lit entry rays; all by default.
-    directions, sub, heights : int
-        The rays' quadrature.
+    directions, sub, heights, points : int
+        The rays' quadrature: directions, cells a pixel side, heights of the sheet, sources a cell side.
     """
     from scipy import signal
 
@@ -243,7 +243,8 @@ def slab_second(medium, geometry, *, slab, pattern=None, directions=2048, sub=4,
     shape = (get_num_threads(), n, n, 2 * ny - 1, 2 * nx - 1)
     check_memory(8 * math.prod(shape), "the second order's kernel")
     fine_medium, fine_geometry, _ = _coarser(medium, geometry, slab, 1.0 / n)
-    fine = beam_fluence(fine_medium, fine_geometry, pattern=None if pattern is None else pattern.scaled(n)) / n**2
+    lit = None if pattern is None else pattern.scaled(n)
+    fine = beam_fluence(fine_medium, fine_geometry, pattern=lit)[:ny * n, :nx * n] / n**2  # the region rounded up
     z0, z1 = slab.band
     nodes, weights = np.polynomial.legendre.leggauss(int(heights))
     wx, wy = geometry.direction
