@@ -179,7 +179,7 @@ def _figures(folder, record, draw=None):
     captured, single, multiple = read("capture_image.tiff"), read("single.tiff"), read("multiple.tiff")
     made, jobs = {}, []
 
-    def add(title, stem, plot, *args):
+    def add(title, stem, plot, *args):  # args: the plot's arguments before its stem, then a tuple of those after
         stems.append((title, stem))
         jobs.append(functools.partial(plot, *args[:-1], out / stem, *args[-1]))
 
