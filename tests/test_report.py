@@ -207,3 +207,17 @@ def test_a_child_that_draws_on_too_long_is_ended_and_its_figures_drawn_here(tmp_
     assert int((tmp_path / "drawn").read_text()) == here
     with pytest.raises(ChildProcessError):
         os.waitpid(-1, os.WNOHANG)
+
+
+def test_the_figures_are_drawn_one_by_one_where_a_fork_fails(tmp_path, monkeypatch):
+    import os
+
+    from scatterscope import report
+
+    def refused():
+        raise OSError(12, "Cannot allocate memory")
+
+    monkeypatch.setattr(os, "fork", refused)
+    paths = [tmp_path / f"job{i}" for i in range(3)]
+    report._beside_a_fork([_pid_job(p) for p in paths])
+    assert {int(p.read_text()) for p in paths} == {os.getpid()}

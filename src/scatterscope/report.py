@@ -234,7 +234,11 @@ def _beside_a_fork(jobs, beside=()):
         _one_by_one([*jobs, *beside])
         return
     _pyplot()
-    child = os.fork()
+    try:
+        child = os.fork()
+    except OSError:  # no memory or processes to spare (strict overcommit): one by one
+        _one_by_one([*jobs, *beside])
+        return
     if child == 0:
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)

@@ -218,8 +218,9 @@ def slab_second(medium, geometry, *, slab, pattern=None, directions=2048, sub=4,
     ``points x points`` points of it, at ``heights`` Gauss-Legendre nodes of
     the sheet, ``directions`` rays on a Fibonacci sphere each). Against 32 x 32
     points a pixel, 8192 directions and 4 heights, the defaults' 4 x 4 px
-    block sums came out within 0.23 % rms (0.63 % at most) at ``g`` 0.8, within
-    0.02 % at ``g`` 0 and 0.3, their whole sums within 0.015 %
+    block sums came out within 0.23 % rms (0.63 % at most) under a 4-px stripe
+    at ``g`` 0.8, within 0.06 % at ``g`` 0-0.3 and 0.01 % under full light,
+    their whole sums within 0.015 %
     (docs/benchmarks.md): what is left is mostly where in a cell the light
     scatters first, which matters most for a forward-peaked ``g``.
 
