@@ -179,29 +179,31 @@ def _figures(folder, record, draw=None):
     captured, single, multiple = read("capture_image.tiff"), read("single.tiff"), read("multiple.tiff")
     made, jobs = {}, []
 
-    def add(title, stem, plot, *args):  # args: the plot's arguments before its stem, then a tuple of those after
+    def add(title, stem, plot, *before, after=()):  # the plot's arguments before its stem and after it
         stems.append((title, stem))
-        jobs.append(functools.partial(plot, *args[:-1], out / stem, *args[-1]))
+        jobs.append(functools.partial(plot, *before, out / stem, *after))
 
     for c, ch in enumerate(record["channels"]):
         tag = "" if len(record["channels"]) == 1 else f"_{'RGB'[c]}"
         bounces = np.stack([read(f"bounce_{k}.tiff")[..., c] for k in range(1, ch["bounces"] + 1)])
         stems = made[c] = []
         add("Separation (Fig. 16)", f"separation{tag}", viz.plot_separation, captured[..., c], single[..., c],
-            multiple[..., c], ())
+            multiple[..., c])
         att, prof = ch["attenuation"], ch["attenuation"]["profile"]
         add("Attenuation along the rays (Fig. 17)", f"attenuation{tag}", viz.plot_attenuation,
-            np.array(prof["distance_px"]) * px, prof["mean_single"], att["sigma_t"], att["c"], att["interval_95"], (length,))
+            np.array(prof["distance_px"]) * px, prof["mean_single"], att["sigma_t"], att["c"], att["interval_95"],
+            after=(length,))
         d, profiles = viz.bounce_profiles(bounces, geo)
-        add("Per-bounce profiles (Fig. 18)", f"bounce_profiles{tag}", viz.plot_bounce_profiles, d * px, profiles, (length,))
+        add("Per-bounce profiles (Fig. 18)", f"bounce_profiles{tag}", viz.plot_bounce_profiles, d * px, profiles,
+            after=(length,))
         name = folder / ("lightfield.h5" if len(record["channels"]) == 1 else f"lightfield{tag}.h5")
         if name.is_file():
             with h5py.File(name) as f:
                 fields = f["images"][:], f["L"][:], f["theta"][:]
-            add("Per-bounce light fields (Figs. 19-20)", f"lightfields{tag}", viz.plot_lightfields, *fields, ())
+            add("Per-bounce light fields (Figs. 19-20)", f"lightfields{tag}", viz.plot_lightfields, *fields)
         land = ch["landscape"]
         add("Fit landscape of Eq. (10)", f"landscape{tag}", viz.plot_landscape, land["g"], land["sigma_s"],
-            np.array(land["relative_misfit"]), (ch["g"], ch["sigma_s"]), (record["unit"],))
+            np.array(land["relative_misfit"]), (ch["g"], ch["sigma_s"]), after=(record["unit"],))
     (draw or _one_by_one)(jobs)
     return made
 
@@ -228,15 +230,8 @@ def _beside_a_fork(jobs, beside=()):
     import signal
     import sys
 
-    from .viz import _pyplot
-
-    if len(jobs) < 2 or not sys.platform.startswith("linux"):
-        _one_by_one([*jobs, *beside])
-        return
-    _pyplot()
-    try:
-        child = os.fork()
-    except OSError:  # no memory or processes to spare (strict overcommit): one by one
+    child = _forked() if len(jobs) > 1 and sys.platform.startswith("linux") else None
+    if child is None:
         _one_by_one([*jobs, *beside])
         return
     if child == 0:
@@ -257,6 +252,20 @@ def _beside_a_fork(jobs, beside=()):
         raise
     if not done:
         _one_by_one(jobs[0::2])
+
+
+def _forked():
+    """``os.fork()`` with pyplot imported first (the child inherits it); ``None`` where it is refused (no memory or
+    processes to spare, as under strict overcommit)."""
+    import os
+
+    from .viz import _pyplot
+
+    _pyplot()
+    try:
+        return os.fork()
+    except OSError:
+        return None
 
 
 CHILD_PATIENCE = 30.0  # s past this process's own share: a child still drawing then is ended and its figures drawn here
