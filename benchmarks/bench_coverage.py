@@ -60,7 +60,7 @@ def quiet(args):
     return code, out.getvalue()
 
 
-def run(case, folder, size, offset=0):
+def run(case, folder, size, offset=0, photons=None):
     name, sigma_t, albedo, g, pattern, direction, seed = case
     kind, width, shifts = PATTERNS[pattern]
     cap = folder / name
@@ -68,7 +68,7 @@ def run(case, folder, size, offset=0):
     code, _ = quiet(["simulate", "--model", "slab", "--height", 4, "--sheet", "1.5,2.5", "--sigma-t", sigma_t,
                      "--albedo", albedo, "--g", g, "--kind", kind, "--width", width, "--shifts", shifts,
                      "--direction", direction, "--size", size, "--blur", 0.4, "--projector-black", 0.02,
-                     "--seed", seed + offset, "--out", cap])
+                     "--seed", seed + offset, "--out", cap, *(["--photons", photons] if photons else [])])
     if code:
         raise SystemExit(f"simulate {name} failed with {code}")
     code, text = quiet(["analyze", cap, "--no-compare", "--json", "--force", "--out", folder / f"{name}-analysis"])
@@ -110,6 +110,8 @@ def main():
     ap.add_argument("--model-seed", type=int, default=0, help="the seed of the analysis' Monte Carlo (default 0)")
     ap.add_argument("--capture-offset", type=int, default=0,
                     help="added to every case's simulate seed: another draw of the captures (default 0)")
+    ap.add_argument("--photons", type=int, help="the captures' Monte Carlo photons (default simulate's, 4e6): their "
+                    "own noise, which the 1-px stripes' misses follow (docs/validation.md)")
     args = ap.parse_args()
     seeded(args.model_seed)
     rows = []
@@ -117,7 +119,7 @@ def main():
         for case in itertools.islice(cases(), args.cases):
             if args.pattern and case[4] != args.pattern:
                 continue
-            rows.append(run(case, Path(tmp), args.size, args.capture_offset))
+            rows.append(run(case, Path(tmp), args.size, args.capture_offset, args.photons))
             r = rows[-1]
             marks = " ".join(f"{p} {'in ' if r[p]['inside'] else 'OUT'} {r[p]['estimate']:.4f}/{r[p]['truth']:g}"
                              f" +-{r[p]['width'] / 2:.4f}" for p in PARAMETERS) if r["status"] == "done" else r["status"]
