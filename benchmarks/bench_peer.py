@@ -61,8 +61,9 @@ def plate(t, wall, ya, yb, za, zb):
             @ t().scale([(zb - za) / 2, (yb - ya) / 2, 1])}
 
 
-def scene(mi, cap, pattern, spp, medium):
-    """The capture's tank in Mitsuba, lengths in mm, under ``pattern`` (``None``: the full image)."""
+def scene(mi, cap, pattern, spp, medium, integrator="prbvolpath", crop=None):
+    """The capture's tank in Mitsuba, lengths in mm, under ``pattern`` (``None``: the full image); ``crop``
+    ``(x, y, width, height)`` px renders that window of the frame only."""
     t = mi.ScalarTransform4f
     px, geo = cap.pixel_size_mm, cap.geometry
     x0, y0, x1, y1 = (v * px for v in geo.region)
@@ -74,15 +75,16 @@ def scene(mi, cap, pattern, spp, medium):
     edges = [y0 - far] + [ey0 * px + u * px for span in lit_spans(pattern, ey1 - ey0) for u in span] + [y1 + far]
     plates = {f"dark_{k}": plate(t, x0, a, b, z0, z1) for k, (a, b) in enumerate(zip(edges[::2], edges[1::2])) if b > a}
     cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    window = {} if crop is None else dict(zip(("crop_offset_x", "crop_offset_y", "crop_width", "crop_height"), crop))
     return mi.load_dict({
         "type": "scene",
-        "integrator": {"type": "prbvolpath", "max_depth": -1, "rr_depth": 5},
+        "integrator": {"type": integrator, "max_depth": -1, "rr_depth": 5},
         # up = -y and x mirrored back: row i is y in [y0 + i px, y0 + (i + 1) px), column j x likewise (truth.json)
         "sensor": {"type": "orthographic",
                    "to_world": t().look_at(origin=[cx, cy, depth + 10], target=[cx, cy, 0], up=[0, -1, 0])
                    @ t().scale([-width / 2, width / 2, 1]),
                    "film": {"type": "hdrfilm", "width": geo.nx, "height": geo.ny, "rfilter": {"type": "box"},
-                            "pixel_format": "luminance"},
+                            "pixel_format": "luminance", **window},
                    "sampler": {"type": "independent", "sample_count": spp}},
         "tank": {"type": "cube", "to_world": t().translate([cx, cy, depth / 2]) @ t().scale([width / 2, (y1 - y0) / 2, depth / 2]),
                  "bsdf": {"type": "null"},
