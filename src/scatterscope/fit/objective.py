@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
 
 MODEL_ERROR = 0.02  # the forward model's relative error budget (docs/model.md measures 0.4-2.4 % for the slab)
 
@@ -21,6 +22,28 @@ def fit_weights(image, variance=None, relative_floor=0.02):
         finite &= np.isfinite(variance)
         scale = scale + np.nan_to_num(variance) / MODEL_ERROR**2
     return np.where(finite, 1.0 / scale, 0.0)
+
+
+def pooled_variance(variance, used, size=3):
+    """Each point's noise variance taken from its ``size`` x ``size`` neighbours where ``used``, itself left out.
+
+    A variance estimated from the same few images as the value it weighs
+    comes out high where the value does (a render's firefly, a camera's
+    bright outlier), so weights made from it favour the values that came
+    out low, and the fit leans toward them (on a Mitsuba render of a forward,
+    nearly white medium, albedo 0.888 for 0.9 and ``sigma_t`` 1.9 % high;
+    docs/validation.md). The neighbours' variances carry the same noise
+    level, where it changes slowly, and none of the point's own draw. A
+    point with no neighbour in use keeps its own. ``variance`` and ``used``
+    are 2-D grids (pixels or blocks).
+    """
+    variance = np.asarray(variance, float)
+    used = used & np.isfinite(variance)
+    ring = np.ones((size, size))
+    ring[size // 2, size // 2] = 0.0
+    total = ndimage.convolve(np.where(used, variance, 0.0), ring, mode="constant")
+    count = ndimage.convolve(used.astype(float), ring, mode="constant")
+    return np.where(count > 0, total / np.maximum(count, 1.0), variance)
 
 
 def scaled_residual(models, data, weights):
@@ -46,6 +69,10 @@ class _Blocks:
         self.used = self.labels >= 0
         self.count = np.bincount(self.labels[self.used], minlength=self.shape[0] * self.shape[1])
 
+    def pooled(self, variance):
+        """``pooled_variance`` of block values ``variance`` (raveled) on the block grid."""
+        return pooled_variance(variance.reshape(self.shape), self.count.reshape(self.shape) > 0).ravel()
+
     def mean(self, image, power=1):
         """Block means of ``image`` (``power=2``: the variance of a block mean of independent pixels)."""
         total = np.bincount(self.labels[self.used], np.nan_to_num(np.ravel(image)[self.used]),
@@ -61,20 +88,24 @@ class Objective:
     and their variances (``variances``, the separation's per pixel): a
     render's per-pixel noise can be heavy-tailed (zeros and fireflies where
     few samples land), and weights estimated from single pixels then favour
-    the low ones; a block mean has ``1 / block`` of the relative noise.
+    the low ones; a block mean has ``1 / block`` of the relative noise. The
+    variances that weigh the blocks (or pixels) are their neighbours'
+    (``pooled_variance``), not their own.
     """
 
     def __init__(self, forward, single, multiple, blur, weights=None, variances=(None, None), block=1):
         self.forward, self.blur = forward, blur
         self.weights = weights or (fit_weights(single, variances[0]), fit_weights(multiple, variances[1]))
-        self.blocks, self.spread = None, variances
+        self.blocks = None
         if block > 1:
             self.blocks = [_Blocks(w, int(block)) for w in self.weights]
             binned = [b.mean(d) for b, d in zip(self.blocks, (single, multiple))]
-            self.spread = [None if v is None else b.mean(v, power=2) for b, v in zip(self.blocks, variances)]
+            self.spread = [None if v is None else b.pooled(b.mean(v, power=2)) for b, v in zip(self.blocks, variances)]
             self.weights = tuple(np.where(b.count > 0, fit_weights(d, v), 0.0)
                                  for b, d, v in zip(self.blocks, binned, self.spread))
             single, multiple = binned
+        else:
+            self.spread = [None if v is None else pooled_variance(v, w > 0) for v, w in zip(variances, self.weights)]
         self.data = (single, multiple)
         self.evaluations = 0  # of the model: the fit's nfev
 
