@@ -16,7 +16,8 @@ pattern, a control of this scene against the shared render. Then ``scatterscope 
 interval and whether it holds the truth, against the targets of the shared
 captures' tests (``sigma_t`` 1 %, albedo 0.01, ``g`` 0.02).
 
-Mitsuba is a benchmark extra (``bench_mitsuba.py`` says which libLLVM).
+Mitsuba is a benchmark extra (``bench_mitsuba.py`` says which libLLVM). A
+case already in ``--out`` (an earlier run's) is analysed again, not rendered.
 
     python benchmarks/unseen_renders.py [--cases forward fine] [--spp 2048] [--crop-spp 65536] [--seed 0] [--out DIR]
 """
@@ -114,8 +115,8 @@ def analyze(folder):
     """``scatterscope analyze`` of ``folder``: (seconds, its first channel of result.json)."""
     out = folder.parent / f"{folder.name}-analysis"
     begin = time.perf_counter()
-    done = subprocess.run([sys.executable, "-m", "scatterscope", "analyze", str(folder), "--no-report", "--out", str(out)],
-                          capture_output=True, text=True)
+    done = subprocess.run([sys.executable, "-m", "scatterscope", "analyze", str(folder), "--no-report", "--out", str(out),
+                           "--force"], capture_output=True, text=True)
     if done.returncode != 0:
         sys.exit(f"unseen_renders: analyze {folder.name} failed: {done.stderr.strip() or done.stdout.strip()}")
     return time.perf_counter() - begin, json.loads((out / "result.json").read_text())["channels"][0]
@@ -144,7 +145,8 @@ def main(argv=None):
         for name in args.cases:
             case, folder = CASES[name], root / (name if args.seed == 0 else f"{name}-seed{args.seed}")
             begin = time.perf_counter()
-            make(mi, folder, case, args.spp, args.crop_spp, args.seed)
+            if not (folder / "capture.toml").exists():
+                make(mi, folder, case, args.spp, args.crop_spp, args.seed)
             rendered = time.perf_counter() - begin
             seconds, channel = analyze(folder)
             print(f"{name}: sigma_t {case['sigma_t']} /mm, albedo {case['albedo']}, g {case['g']}, tank {case['height']} mm, "
