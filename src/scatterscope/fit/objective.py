@@ -33,8 +33,10 @@ def pooled_variance(variance, used, size=3):
     out low, and the fit leans toward them (on a Mitsuba render of a forward,
     nearly white medium, albedo 0.888 for 0.9 and ``sigma_t`` 1.9 % high;
     docs/validation.md). The neighbours' variances carry the same noise
-    level, where it changes slowly, and none of the point's own draw. A
-    point with no neighbour in use keeps its own. ``variance`` and ``used``
+    level, where it changes slowly, and none of the point's own draw (but
+    for the pixels on a block's border that the separation's 3 x 3
+    smoothing lends to its neighbours, ``separate._smoothed``). A point
+    with no neighbour in use keeps its own. ``variance`` and ``used``
     are 2-D grids (pixels or blocks).
     """
     variance = np.asarray(variance, float)
