@@ -9,12 +9,14 @@ each pattern's lit stripes), ``volpath`` with every order; each image at
 (columns 0-15, rows 8-51), the two averaged there by their samples; a black
 level ``b`` mixed in as ``(1 - b) I(pattern) + b I(full)``. The cases are
 the kinds of issue 14's table that the shared captures lack: a forward,
-nearly white medium, an isotropic one under a black level, 1-px stripes of
-2 shifts and a deeper tank with 2-px stripes; and ``milk-a``'s medium and
-pattern, a control of this scene against the shared render. Then ``scatterscope analyze``
+nearly white medium and a whiter, more forward one, an isotropic one under
+a black level, 1-px stripes of 2 shifts and a deeper tank with 2-px
+stripes; and ``milk-a``'s medium and pattern, a control of this scene
+against the shared render. Then ``scatterscope analyze``
 (every output but the report) and, per parameter, the error, the 95 %
 interval and whether it holds the truth, against the targets of the shared
-captures' tests (``sigma_t`` 1 %, albedo 0.01, ``g`` 0.02).
+captures' tests (``sigma_t`` 1 %, albedo 0.01, ``g`` 0.02). Each case
+renders in 2-10 minutes on 2 cores.
 
 Mitsuba is a benchmark extra (``bench_mitsuba.py`` says which libLLVM). A
 case already in ``--out`` (an earlier run's) is analysed again, not rendered.
@@ -41,6 +43,7 @@ from scatterscope import read_capture
 
 CASES = {  # sigma_t 1/mm, albedo, g; tank height mm; stripe width px, images; projector black level
     "forward": dict(sigma_t=0.30, albedo=0.90, g=0.7, height=4.0, width=4, images=8, black=0.0),
+    "whiter": dict(sigma_t=0.40, albedo=0.95, g=0.8, height=4.0, width=4, images=8, black=0.0),
     "isotropic": dict(sigma_t=0.60, albedo=0.70, g=0.0, height=4.0, width=4, images=8, black=0.05),
     "fine": dict(sigma_t=0.41, albedo=0.82, g=0.4, height=4.0, width=1, images=2, black=0.0),
     "deep": dict(sigma_t=0.40, albedo=0.85, g=0.5, height=5.0, width=2, images=4, black=0.0),
