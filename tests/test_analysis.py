@@ -209,6 +209,23 @@ def test_an_estimate_on_a_bound_gets_the_part_of_its_interval_inside():
     assert e.interval("sigma_s")[1] == 0.25 and e.interval("sigma_a")[0] == 0.0
 
 
+def test_the_reduced_scattering_interval_is_the_spread_of_sigma_s_one_minus_g():
+    # Against sampling, not the formula again: a forward medium whose sigma_s and g are strongly correlated (as
+    # the fit leaves them where single scattering is weak). The delta method's standard deviation of
+    # sigma_s (1 - g) matches that of 4e5 normal draws within 1 % (sampling: 0.1 %; the curvature: under 0.1 %).
+    from scatterscope.fit.estimate import Z95, Estimate
+    sd = np.array([0.004, 0.004, 0.01])  # sigma_t, sigma_s (1/px), g
+    corr = np.array([[1.0, 0.99, 0.95], [0.99, 1.0, 0.96], [0.95, 0.96, 1.0]])
+    cov = np.full((5, 5), np.nan)
+    cov[:3, :3] = corr * np.outer(sd, sd)
+    e = Estimate(0.2, 0.19, 0.8, 1.0, 0.0, 16, 0.0, cov)
+    draws = np.random.default_rng(3).multivariate_normal([0.2, 0.19, 0.8], cov[:3, :3], size=400_000)
+    spread = np.std(draws[:, 1] * (1.0 - draws[:, 2]))
+    lo, hi = e.interval("reduced_sigma_s")
+    assert e.reduced_sigma_s == pytest.approx(0.038)
+    assert (hi - lo) / 2 / Z95 == pytest.approx(spread, rel=0.01)
+
+
 def test_intervals_hold_the_truth_as_often_as_they_claim(tmp_path):
     # The coverage study's smallest version (benchmarks/bench_coverage.py has 48 slab cases): four seeds of the
     # realistic rig. With 95 % intervals, three or more of the four miss the truth with probability 5e-4; and

@@ -1,8 +1,8 @@
 """``scatterscope analyze`` of the independent Mitsuba 3 captures, end to end, against their truth.
 
 The targets are the project's (docs/analysis.md): ``sigma_t`` within 1 %,
-the albedo within 0.01 and ``g`` within 0.02 of ``truth/truth.json``, and
-the truth inside every 95 % interval. The captures were rendered by
+the albedo within 0.01, ``g`` within 0.02 and ``sigma_s (1 - g)`` within 2 %
+of ``truth/truth.json``, and the truth inside every 95 % interval. The captures were rendered by
 another renderer (Mitsuba 3's volumetric path tracer) with their own
 noise, so none of this repeats the project's own arithmetic. Beside the
 shared captures, ``tests/data/mitsuba`` holds renders of the project's own
@@ -35,8 +35,10 @@ def test_analyze_recovers_the_mitsuba_medium(mitsuba, tmp_path, capsys, case):
     truth = json.loads((folder / "truth" / "truth.json").read_text())
     assert record["unit"] == "1/mm" and record["model"] == "slab"
     channel = record["channels"][0]
-    want = {"sigma_t": truth["sigma_t_per_mm"], "albedo": truth["albedo"], "g": truth["g"]}
+    want = {"sigma_t": truth["sigma_t_per_mm"], "albedo": truth["albedo"], "g": truth["g"],
+            "reduced_sigma_s": truth["sigma_t_per_mm"] * truth["albedo"] * (1.0 - truth["g"])}
     assert channel["sigma_t"] == pytest.approx(want["sigma_t"], rel=0.01)
+    assert channel["reduced_sigma_s"] == pytest.approx(want["reduced_sigma_s"], rel=0.02)
     assert channel["albedo"] == pytest.approx(want["albedo"], abs=0.01)
     assert channel["g"] == pytest.approx(want["g"], abs=0.02)
     for name, value in want.items():

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import os
 import shutil
 import time
@@ -91,9 +92,9 @@ def _rows(record, capture, folder, status, seconds):
                "message": "", "seconds": seconds, "model": record["model"], "estimator": record["estimator"],
                "unit": record["unit"], "residual": ch["residuals"]["fit"], "at_bound": " ".join(ch.get("at_bound", [])),
                "diagnostics": "; ".join(ch["diagnostics"]), "folder": str(folder)}
-        for name in PARAMETERS + ("c",):
-            lo, hi = ch["intervals_95"][name]
-            row.update({name: ch[name], f"{name}_lo": lo, f"{name}_hi": hi})
+        for name in PARAMETERS + ("c",):  # NaN where a result.json from before reduced_sigma_s lacks it
+            lo, hi = ch["intervals_95"].get(name, (math.nan, math.nan))
+            row.update({name: ch.get(name, math.nan), f"{name}_lo": lo, f"{name}_hi": hi})
         rows.append(row)
     return rows
 

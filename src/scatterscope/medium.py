@@ -80,6 +80,11 @@ class Medium:
         """Absorption coefficient ``sigma_t - sigma_s``."""
         return self.sigma_t - self.sigma_s
 
+    @property
+    def reduced_sigma_s(self):
+        """Reduced scattering coefficient ``sigma_s (1 - g)`` (the similarity relation's; diffusion sees only it)."""
+        return self.sigma_s * (1.0 - self.g)
+
     def scaled(self, factor):
         """The same medium with coefficients multiplied by ``factor`` (a unit change).
 

@@ -13,10 +13,15 @@ INTERVAL_METHOD = ("95 %: delta method on the final Gauss-Newton linearisation (
                    "independent-residual one, plus the slab model's Monte Carlo noise (jackknife over its batches, "
                    "which also weigh the blocks); clipped at the parameters' bounds, which at_bound lists")
 NO_COMPARISON = "the plane model's fit beside the slab's was not asked for (analyze --compare)"
-PARAMETERS = ("sigma_t", "sigma_s", "sigma_a", "albedo", "g")
-_COEFFICIENTS = {"sigma_t", "sigma_s", "sigma_a"}
+PARAMETERS = ("sigma_t", "sigma_s", "sigma_a", "reduced_sigma_s", "albedo", "g")
+_COEFFICIENTS = {"sigma_t", "sigma_s", "sigma_a", "reduced_sigma_s"}
 
 __all__ = ["RESULT_FORMAT", "result_record", "presets_record", "summary_text", "build_report"]
+
+
+def recorded(channel):
+    """The ``PARAMETERS`` a channel of ``result.json`` holds (one written before ``reduced_sigma_s`` lacks it)."""
+    return [name for name in PARAMETERS if name in channel]
 
 
 def _estimate_record(estimate, intervals=True):
@@ -135,13 +140,13 @@ def summary_text(record, truth=None):
         lines.append(f"{centre_text(camera['centre_mm'])}: the model viewed every pixel {camera['model_views']}")
     for ch in record["channels"]:
         compared = ch.get("compared", {})
-        head = f" channel {ch['channel']}   {'corrected [95 % interval]':34s}  {'naive (paper)':>13s}"
+        head = f" channel {ch['channel']}{'':11s}{'corrected [95 % interval]':34s}  {'naive (paper)':>13s}"
         head += "".join(f"  {name + ' model':>11s}" for name in compared)
         lines += ["", head + ("   truth" if truth else "")]
-        for name in PARAMETERS:
+        for name in recorded(ch):
             lo, hi = ch["intervals_95"][name]
             label = f"{name} ({unit})" if name in _COEFFICIENTS else name
-            row = f"  {label:14s} {ch[name]:9.4f} [{lo:8.4f}, {hi:8.4f}]        {ch['naive'][name]:9.4f}"
+            row = f"  {label:22s} {ch[name]:9.4f} [{lo:8.4f}, {hi:8.4f}]        {ch['naive'][name]:9.4f}"
             row += "".join(f"  {other[name]:11.4f}" for other in compared.values())
             if truth:
                 row += f"   {truth[name]:7.4f}"
@@ -321,7 +326,7 @@ def build_report(folder):
             f"<tr><td>{name}</td><td>{ch[name]:.4f}</td><td>[{ch['intervals_95'][name][0]:.4f}, "
             f"{ch['intervals_95'][name][1]:.4f}]</td><td>{ch['naive'][name]:.4f}</td>"
             + "".join(f"<td>{o[name]:.4f} [{o['intervals_95'][name][0]:.4f}, {o['intervals_95'][name][1]:.4f}]</td>"
-                      for o in compared.values()) + "</tr>" for name in PARAMETERS)
+                      for o in compared.values()) + "</tr>" for name in recorded(ch))
         checks = "".join(f"<li>{html.escape(d)}</li>" for d in ch["diagnostics"]) or "<li>all checks passed</li>"
         if record["model"] == "slab" and not compared:
             checks += f"<li>{NO_COMPARISON}</li>"

@@ -181,13 +181,17 @@ def plot_lightfields(images, fields, theta, stem, grid=(4, 3), bounces=4):
     for k in range(k_max):
         ax = axes.flat[k]
         _image_panel(ax, fig, images[k], f"bounce {k + 1}", "I_k (linear)")
+        outline = []  # the panel's glyphs as one line broken by NaN: one artist to draw, not one a glyph
         for x in xs:
             for y in ys:
                 lobe = fields[k, :, y, x]
                 r = radius * lobe / max(float(lobe.max()), 1e-300)
                 r = np.append(r, r[0])
-                ax.plot(x + r * np.cos(ang), y + r * np.sin(ang), color="white", lw=0.8)
+                outline.append(np.column_stack([x + r * np.cos(ang), y + r * np.sin(ang)]))
+                outline.append(np.full((1, 2), np.nan))
                 glyphs[(k + 1, int(x), int(y))] = lobe
+        line = np.concatenate(outline)
+        ax.plot(line[:, 0], line[:, 1], color="white", lw=0.8)
     _margins(fig, 0.3, 0.6, 0.6, 0.35, wspace=0.08, hspace=0.4)
     _save(fig, stem)
     return glyphs

@@ -200,7 +200,7 @@ def _write_simulation(folder, described, sims, media, rig, seconds, slab=None, p
 
 
 def _medium_record(medium, per_unit):
-    return {**{name: getattr(medium, name) / per_unit for name in ("sigma_t", "sigma_s", "sigma_a")},
+    return {**{name: getattr(medium, name) / per_unit for name in ("sigma_t", "sigma_s", "sigma_a", "reduced_sigma_s")},
             "albedo": medium.albedo, "g": medium.g,
             **{f"{name}_per_px": getattr(medium, name) for name in ("sigma_t", "sigma_s", "sigma_a")}}
 

@@ -97,18 +97,27 @@ class Estimate:
     def sigma_a(self):
         return self.sigma_t - self.sigma_s
 
+    @property
+    def reduced_sigma_s(self):
+        """The reduced scattering coefficient ``sigma_s (1 - g)``. Where single scattering toward the camera is
+        weak (forward, nearly white media) ``sigma_t``, ``sigma_s`` and ``g`` trade along one valley of the misfit,
+        and the capture holds this more tightly than ``sigma_t`` (docs/validation.md)."""
+        return self.sigma_s * (1.0 - self.g)
+
     def bounds(self, name):
         """The physical range of a parameter (``sigma_s`` and ``sigma_a`` within ``[0, sigma_t]``).
 
         Parameters
         ----------
         name : str
-            One of ``NAMES``, ``albedo`` or ``sigma_a``.
+            One of ``NAMES``, ``albedo``, ``sigma_a`` or ``reduced_sigma_s``.
         """
         if name == "albedo":
             return (0.0, 1.0)
         if name in ("sigma_s", "sigma_a"):
             return (0.0, self.sigma_t)
+        if name == "reduced_sigma_s":
+            return (0.0, self.sigma_t * (1.0 - PARAMETERS[NAMES.index("g")].lower))
         p = PARAMETERS[NAMES.index(name)]
         return (p.lower, p.upper)
 
@@ -128,7 +137,8 @@ class Estimate:
         return bool(value - lo <= tol * span or hi - value <= tol * span)
 
     def interval(self, name):
-        """95 % interval of a parameter of ``NAMES``, ``sigma_a`` or ``albedo`` (delta method), within its ``bounds``.
+        """95 % interval of a parameter of ``NAMES``, ``sigma_a``, ``albedo`` or ``reduced_sigma_s`` (delta method),
+        within its ``bounds``.
 
         Parameters
         ----------
@@ -147,6 +157,8 @@ class Estimate:
             grad[NAMES.index(name)] = 1.0
         elif name == "sigma_a":
             grad[:2] = 1.0, -1.0
+        elif name == "reduced_sigma_s":
+            grad[1:3] = 1.0 - self.g, -self.sigma_s
         else:
             grad[:2] = -self.sigma_s / self.sigma_t**2, 1.0 / self.sigma_t
         used = grad != 0.0  # a parameter not estimated (NaN in cov) must not spoil the others
@@ -187,8 +199,9 @@ class Estimate:
 
     def _rows(self):
         """``(name, value, half-width of the 95 % interval or None, unit)``."""
-        units = {"sigma_t": self.unit, "sigma_s": self.unit, "sigma_a": self.unit, "blur": "px"}
-        for name in ("sigma_t", "sigma_s", "sigma_a", "albedo", "g", "c", "blur"):
+        units = {"sigma_t": self.unit, "sigma_s": self.unit, "sigma_a": self.unit, "reduced_sigma_s": self.unit,
+                 "blur": "px"}
+        for name in ("sigma_t", "sigma_s", "sigma_a", "reduced_sigma_s", "albedo", "g", "c", "blur"):
             lo, hi = self._symmetric(name)
             half = (hi - lo) / 2 if math.isfinite(hi - lo) else None
             yield name, getattr(self, name), half, units.get(name, "")
@@ -206,12 +219,12 @@ class Estimate:
                  f"    # variables        = {self.nvarys}", f"    chi-square         = {self.chisqr:.6g}",
                  f"    reduced chi-square = {self.redchi:.6g}", f"    RMS misfit         = {self.rms_misfit:.4g}",
                  f"    success            = {self.success}" + (f": {self.message}" if self.message else ""),
-                 "[[Variables]] (95 % intervals; derived: sigma_a, albedo)"]
+                 "[[Variables]] (95 % intervals; derived: sigma_a, reduced_sigma_s, albedo)"]
         for name, value, half, unit in self._rows():
             lo, hi = self.interval(name)
             spread = f"+/- {half:.4g} [{lo:.6g}, {hi:.6g}]" if half is not None else "(not estimated)"
             flag = "  at a bound" if name in self.at_bounds else ""
-            lines.append(f"    {name + ':':9s} {value:<12.6g} {spread} {unit}".rstrip() + flag)
+            lines.append(f"    {name + ':':16s} {value:<12.6g} {spread} {unit}".rstrip() + flag)
         pairs = [(a, b, r) for a, row in self.correl.items() for b, r in row.items()
                  if NAMES.index(a) < NAMES.index(b) and abs(r) >= min_correl]
         lines.append(f"[[Correlations]] (unreported correlations are < {min_correl:.3f})")
