@@ -221,3 +221,29 @@ def test_the_figures_are_drawn_one_by_one_where_a_fork_fails(tmp_path, monkeypat
     paths = [tmp_path / f"job{i}" for i in range(3)]
     report._beside_a_fork([_pid_job(p) for p in paths])
     assert {int(p.read_text()) for p in paths} == {os.getpid()}
+
+
+def test_a_result_from_before_reduced_scattering_still_reports(analysis, tmp_path):
+    # reduced_sigma_s = sigma_s (1 - g) came in scatterscope-result/1 later: an older result.json lacks it, and
+    # its report and batch rows must still build, without the row (the table) or with NaN (the batch's columns)
+    import math
+    import shutil
+
+    from scatterscope.batch import _rows
+
+    record = json.loads((analysis / "result.json").read_text())
+    ch = record["channels"][0]
+    assert ch["reduced_sigma_s"] == pytest.approx(ch["sigma_s"] * (1 - ch["g"]), rel=1e-12)
+    lo, hi = ch["intervals_95"]["reduced_sigma_s"]
+    assert lo < ch["reduced_sigma_s"] < hi
+    assert f"<td>reduced_sigma_s</td><td>{ch['reduced_sigma_s']:.4f}</td>" in (analysis / "report.html").read_text()
+    old = tmp_path / "old"
+    shutil.copytree(analysis, old)
+    for part in (ch, ch["naive"], ch["intervals_95"]):
+        del part["reduced_sigma_s"]
+    (old / "result.json").write_text(json.dumps(record))
+    assert main(["report", str(old)]) == 0
+    html = (old / "report.html").read_text()
+    assert "<td>sigma_a</td>" in html and "reduced_sigma_s" not in html
+    row = _rows(record, "capture", old, "done", 1.0)[0]
+    assert math.isnan(row["reduced_sigma_s"]) and math.isnan(row["reduced_sigma_s_lo"]) and row["g"] == ch["g"]
