@@ -13,7 +13,7 @@ from .jacobian import jacobian, slope_jacobian
 from .models import separated_components
 from .objective import Objective, data_points, relative_rms, scaled_residual
 from .parameters import NAMES, G, bounded
-from .uncertainty import inverse_normal, model_noise, noise_share, residual_covariance
+from .uncertainty import inverse_curvature, inverse_normal, model_noise, noise_share, residual_covariance
 
 
 def fit_corrected(single, multiple, forward, start, *, blur=0.0, fit_blur=True, search_blur=False, search=None,
@@ -26,7 +26,8 @@ def fit_corrected(single, multiple, forward, start, *, blur=0.0, fit_blur=True, 
     parameters ``(sigma_t, sigma_s, g, c, blur)`` (a model of reweighted
     paths anchored anew at each, ``_anchored_gauss_newton``), whose Jacobian
     also gives the intervals: the residual's scatter, plus, for a Monte
-    Carlo model, its own noise (``model_noise``).
+    Carlo model, its own noise (``model_noise``), both through the curvature
+    of the misfit without the model's noise (``inverse_curvature``).
 
     Parameters
     ----------
@@ -66,16 +67,18 @@ def fit_corrected(single, multiple, forward, start, *, blur=0.0, fit_blur=True, 
         progress(0.8, "refining at full resolution")
     fine = Objective(forward, single, multiple, blur, **objective)
     theta = np.array([sigma_t, sigma_s, g, fine.weigh_by_model(sigma_t, sigma_s, g, blur), blur])
+    halves = None
     if forward is not search and hasattr(forward, "anchor") and forward.estimator == "fit":
-        theta, jac, res, ending = _anchored_gauss_newton(fine, theta, fit_blur)
+        theta, jac, res, ending, halves = _anchored_gauss_newton(fine, theta, fit_blur)
         method = "trust-region search (SciPy least_squares, trf) on the search model, then Gauss-Newton anchored anew at each step"
     else:  # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
         theta, jac, res, ending = _gauss_newton(fine, theta, fit_blur, steps=0 if forward is search else 3)
         method = "trust-region search (SciPy least_squares, trf), then Gauss-Newton"
     jac = held_at_bound(jac, theta)
+    bread = inverse_curvature(jac, None if halves is None else [held_at_bound(h, theta) for h in halves])
     cov = np.full((len(NAMES),) * 2, np.nan)
-    cov[:jac.shape[1], :jac.shape[1]] = residual_covariance(jac, res, fine.shapes)
-    noise = model_noise(fine, theta, jac)
+    cov[:jac.shape[1], :jac.shape[1]] = residual_covariance(jac, res, fine.shapes, bread)
+    noise = model_noise(fine, theta, jac, bread)
     if noise is not None:
         cov[:jac.shape[1], :jac.shape[1]] += noise
     return Estimate(*(float(v) for v in theta[:4]), relative_rms(res, fine), forward.bounces, float(theta[4]), cov,
@@ -265,7 +268,8 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=(1.0, 0.1), 
     truth).
 
     Returns the parameters, the Jacobian (all the photons) at the last anchor, the residual at the parameters
-    (linearly from the anchor's, as the last step was taken) and ``(success, message)``.
+    (linearly from the anchor's, as the last step was taken), ``(success, message)`` and the Jacobians of the
+    two halves at the last anchor (for ``inverse_curvature``).
     """
     forward, free = objective.forward, 5 if fit_blur else 4
     for count in range(1, steps + 1):
@@ -287,8 +291,9 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=(1.0, 0.1), 
         if last:
             res = res + jac @ (moved - theta)[:free]  # at the estimate: the step's own linear model
             within = f"{tol[0]:g} of its standard error" if full else f"{tol[1]:g} of its standard error plus its noise"
-            return moved, jac, res, (converged, f"every step within {within} at anchor {count}" if converged else
-                                     f"stopped at anchor {steps}, the steps still longer than the noise allows")
+            ending = (converged, f"every step within {within} at anchor {count}" if converged else
+                      f"stopped at anchor {steps}, the steps still longer than the noise allows")
+            return moved, jac, res, ending, (jac_a, jac_b)
         theta = moved
 
 

@@ -28,6 +28,18 @@ def inverse_normal(jac):
         return scale[:, None] * np.linalg.pinv(scaled.T @ scaled) * scale[None, :]
 
 
+def _against_normal(jac_a, jac_b):
+    """The halves' cross product ``(J_A^T J_B + J_B^T J_A) / 2`` against ``J^T J`` of their mean ``J``, in unit
+    columns (those of zeros left out): ``(values, vectors, used, norms)`` of the generalized eigenproblem, the
+    vectors ``J^T J``-orthonormal. Raises ``LinAlgError`` where ``J^T J`` is singular."""
+    mean = (jac_a + jac_b) / 2
+    norms = np.linalg.norm(mean, axis=0)
+    used = norms > 0
+    a, b, m = (j[:, used] / norms[used] for j in (jac_a, jac_b, mean))
+    values, vectors = linalg.eigh((a.T @ b + b.T @ a) / 2, m.T @ m)
+    return values, vectors, used, norms
+
+
 def noise_share(jac_a, jac_b):
     """The largest share of ``J^T J`` that is the model's noise, over every direction, for the Jacobians of two
     independent halves of a Monte Carlo model and their mean ``J``.
@@ -40,21 +52,50 @@ def noise_share(jac_a, jac_b):
     Gauss-Newton step through ``J^T J`` falls short of its minimum by at
     most that share. 1 where ``J^T J`` is singular.
     """
-    mean = (jac_a + jac_b) / 2
-    norms = np.linalg.norm(mean, axis=0)
-    used = norms > 0
-    a, b, m = (j[:, used] / norms[used] for j in (jac_a, jac_b, mean))
     try:
-        values = linalg.eigh((a.T @ b + b.T @ a) / 2, m.T @ m, eigvals_only=True)
+        values = _against_normal(jac_a, jac_b)[0]
     except linalg.LinAlgError:
         return 1.0
     return float(1.0 - values.min())
 
 
-def iid_covariance(jac, res, n_params):
-    """``s^2 (J^T J)^-1`` with ``s^2`` the residual variance per degree of freedom."""
+CURVATURE_FLOOR = 1.0 / 16.0  # of J^T J's, in any direction: a standard error at most 4 times J^T J's
+
+
+def inverse_curvature(jac, halves=None):
+    """The bread of the intervals: ``(J^T J)^-1`` (``inverse_normal``), or, given the Jacobians ``halves = (J_A,
+    J_B)`` of two independent halves of a Monte Carlo model, the inverse of their cross product.
+
+    ``J^T J`` of a Monte Carlo model holds its noise, which adds curvature
+    the misfit does not have (``noise_share``): its inverse understates
+    the spread in the directions where that noise is a large share. Where
+    it is small (milk-a: 0.02) the two agree; where single scattering is
+    weak and ``sigma_t``, ``sigma_s`` and ``g`` trade along one valley it is
+    not (0.51 on a Mitsuba render at ``g`` 0.8, albedo 0.95: the model's
+    seeds spread ``sigma_t`` by 0.0245 /mm where a jackknife through
+    ``J^T J`` claimed 0.006, through the cross product 0.012;
+    docs/validation.md). The cross product's curvature is taken at least
+    ``CURVATURE_FLOOR`` of ``J^T J``'s in every direction (where the noise
+    is as large as the curvature the halves cannot tell how flat it is) and
+    at most ``J^T J``'s: the noise only adds to ``J^T J``, so a cross
+    product above it is the halves' own noise.
+    """
+    if halves is None:
+        return inverse_normal(jac)
+    try:
+        values, vectors, used, norms = _against_normal(*halves)
+    except linalg.LinAlgError:
+        return inverse_normal(jac)
+    inner = (vectors / np.clip(values, CURVATURE_FLOOR, 1.0)) @ vectors.T
+    out = np.zeros((jac.shape[1],) * 2)
+    out[np.ix_(used, used)] = inner / np.outer(norms[used], norms[used])
+    return out
+
+
+def iid_covariance(jac, res, n_params, bread=None):
+    """``s^2 (J^T J)^-1`` with ``s^2`` the residual variance per degree of freedom (``bread`` for ``(J^T J)^-1``)."""
     dof = max(res.size - n_params, 1)
-    return inverse_normal(jac) * float(res @ res) / dof
+    return (inverse_normal(jac) if bread is None else bread) * float(res @ res) / dof
 
 
 def _newey_west_lag(n):
@@ -62,10 +103,10 @@ def _newey_west_lag(n):
     return int(4.0 * (n / 100.0) ** (2.0 / 9.0))
 
 
-def spatial_covariance(jac, res, shapes):
+def spatial_covariance(jac, res, shapes, bread=None):
     """The sandwich covariance ``B M B`` of a least-squares fit whose residuals are correlated in space.
 
-    ``B = (J^T J)^-1``; ``M`` sums the scores ``J_i r_i`` of every pair of
+    ``B = (J^T J)^-1`` (or ``bread``: ``inverse_curvature``); ``M`` sums the scores ``J_i r_i`` of every pair of
     cells within ``L`` cells of each other on the same image, weighted by
     the product of Bartlett kernels ``(1 - |dy|/(L+1)) (1 - |dx|/(L+1))``
     (positive semi-definite; a spatial HAC estimator, Conley 1999), with
@@ -97,12 +138,13 @@ def spatial_covariance(jac, res, shapes):
                 b = scores[max(-dy, 0):shape[0] + min(-dy, 0), max(-dx, 0):shape[1] + min(-dx, 0)]
                 meat += weight * np.einsum("yxp,yxq->pq", a, b)
     used = np.count_nonzero(np.any(jac != 0.0, axis=1))
-    bread = inverse_normal(jac)
+    bread = inverse_normal(jac) if bread is None else bread
     return bread @ meat @ bread * used / max(used - p, 1)
 
 
-def residual_covariance(jac, res, shapes):
-    """``spatial_covariance``, never below ``iid_covariance`` (independent residuals) in any direction.
+def residual_covariance(jac, res, shapes, bread=None):
+    """``spatial_covariance``, never below ``iid_covariance`` (independent residuals) in any direction, both through
+    ``bread`` (``inverse_curvature``; ``(J^T J)^-1`` by default).
 
     ``iid + E`` with ``E`` the positive part of ``spatial - iid`` bounds both
     from above: a HAC estimate from a few hundred cells can come out below
@@ -110,17 +152,18 @@ def residual_covariance(jac, res, shapes):
     neighbours), and an interval narrower than independent noise allows
     would claim more than the data hold.
     """
-    iid = iid_covariance(jac, res, jac.shape[1])
-    values, vectors = np.linalg.eigh(spatial_covariance(jac, res, shapes) - iid)
+    iid = iid_covariance(jac, res, jac.shape[1], bread)
+    values, vectors = np.linalg.eigh(spatial_covariance(jac, res, shapes, bread) - iid)
     return iid + (vectors * np.maximum(values, 0.0)) @ vectors.T
 
 
-def model_noise(objective, theta, jac):
+def model_noise(objective, theta, jac, bread=None):
     """Covariance of the parameters from the model's own Monte Carlo noise, or ``None`` for a deterministic model.
 
     A jackknife over the model's independent batches: each batch left out
     in turn gives another model, whose Gauss-Newton step from ``theta``
-    (the Jacobian held) says where that model would have put the estimate;
+    (the Jacobian held, through ``bread``: ``inverse_curvature``, ``(J^T J)^-1``
+    by default) says where that model would have put the estimate;
     the spread of those steps, times ``(B - 1) / B``, is the variance. It
     keeps the noise's correlations between pixels and orders, which the
     residual's scatter misses.
@@ -131,11 +174,12 @@ def model_noise(objective, theta, jac):
     sigma_t, sigma_s, g, c, blur = theta
     batches = forward.batch_pattern_images(sigma_t, g, blur)
     total, n = batches.sum(axis=0, dtype=np.float64), len(batches)
+    bread = inverse_normal(jac) if bread is None else bread
     steps = []
     for b in range(n):
         left_out = objective.reduce(forward.separate_bounces((total - batches[b]) / (n - 1), sigma_s))
         res = weighted_residual(left_out, objective.data, objective.weights, c)
-        steps.append(np.linalg.lstsq(jac, -res, rcond=None)[0])
+        steps.append(-bread @ (jac.T @ res))
     steps = np.array(steps)
     spread = steps - steps.mean(axis=0)
     return (n - 1) / n * spread.T @ spread
