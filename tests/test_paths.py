@@ -1,5 +1,7 @@
 """Kept slab paths, reweighted: equal to ``render_slab`` at the anchor, unbiased away from it, smooth."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -208,6 +210,33 @@ def test_the_noise_share_is_what_the_halves_noise_adds_to_the_normal_matrix():
     other = 0.2 * np.outer(rng.normal(size=300), rng.normal(size=3))  # any noise: the share is E^T E's, whitened
     share = noise_share(q + other, q - other)
     assert share == pytest.approx(np.linalg.eigvalsh(other.T @ other).max(), rel=1e-9)
+
+
+
+def test_the_intervals_bread_is_the_curvature_without_the_models_noise():
+    # halves J0 + E_A and J0 + E_B, their noises independent, of 0.8 the norm of J0's first column and along it
+    # (as a slab fit where sigma_t, sigma_s and g trade): J^T J of their mean holds half of that noise's square, so
+    # (J^T J)^-1 understates the variance there (measured 0.76 of J0's); the inverse of the cross product is J0's
+    # own, to the noises' cross terms (under 2 % for 20000 rows). Noise-free halves give (J^T J)^-1; a column of
+    # zeros keeps zeros; where the cross product is negative (the noise larger than the curvature) it is taken
+    # as CURVATURE_FLOOR of J^T J.
+    from scatterscope.fit.uncertainty import CURVATURE_FLOOR, inverse_curvature, inverse_normal
+    rng = np.random.default_rng(11)
+    n = 20_000
+    j0 = np.linalg.qr(rng.normal(size=(n, 3)))[0] * [2.0, 1.0, 0.5]
+    ea, eb = (np.outer(rng.normal(size=n) * 0.8 * 2.0 / math.sqrt(n), [1.0, 0.0, 0.0]) for _ in range(2))
+    mean = j0 + (ea + eb) / 2
+    truth = np.linalg.inv(j0.T @ j0)
+    assert inverse_normal(mean)[0, 0] < 0.8 * truth[0, 0]
+    np.testing.assert_allclose(np.diag(inverse_curvature(mean, (j0 + ea, j0 + eb))), np.diag(truth), rtol=0.02)
+    np.testing.assert_allclose(inverse_curvature(j0, (j0, j0)), inverse_normal(j0), rtol=1e-9, atol=1e-12)
+    flat = j0 * [0.0, 1.0, 1.0]
+    held = inverse_curvature(flat, (flat, flat))
+    assert not np.any(held[0]) and not np.any(held[:, 0])
+    np.testing.assert_allclose(held[1:, 1:], inverse_normal(flat)[1:, 1:], rtol=1e-9, atol=1e-12)
+    wide = inverse_curvature(j0, (j0 + 5 * ea, j0 - 5 * ea))  # cross product 4 - 25 |e|^2 < 0 along the first
+    assert wide[0, 0] == pytest.approx(inverse_normal(j0)[0, 0] / CURVATURE_FLOOR, rel=1e-9)
+    assert wide[1, 1] == pytest.approx(inverse_normal(j0)[1, 1], rel=1e-9)
 
 
 def test_a_step_past_the_blurs_bound_is_the_bounded_least_squares_step():

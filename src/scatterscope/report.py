@@ -8,7 +8,8 @@ import numpy as np
 
 RESULT_FORMAT = "scatterscope-result/1"
 INTERVAL_METHOD = ("95 %: delta method on the final Gauss-Newton linearisation (for the slab, at its last anchor, "
-                   "its steps from two independent halves of the photons); covariance the spatial sandwich "
+                   "its steps from two independent halves of the photons, and its curvature their cross product, "
+                   "without the model's noise); covariance the spatial sandwich "
                    "(Bartlett HAC over 4 x 4-px blocks, Newey-West lag, I1 and IM together), never below the "
                    "independent-residual one, plus the slab model's Monte Carlo noise (jackknife over its batches, "
                    "which also weigh the blocks); clipped at the parameters' bounds, which at_bound lists")

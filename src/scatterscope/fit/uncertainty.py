@@ -75,10 +75,10 @@ def inverse_curvature(jac, halves=None):
     seeds spread ``sigma_t`` by 0.0245 /mm where a jackknife through
     ``J^T J`` claimed 0.006, through the cross product 0.012;
     docs/validation.md). The cross product's curvature is taken at least
-    ``CURVATURE_FLOOR`` of ``J^T J``'s in every direction (where the noise
-    is as large as the curvature the halves cannot tell how flat it is) and
-    at most ``J^T J``'s: the noise only adds to ``J^T J``, so a cross
-    product above it is the halves' own noise.
+    ``CURVATURE_FLOOR`` of ``J^T J``'s in every direction: where the noise
+    is as large as the curvature the halves cannot tell how flat it is. (It
+    is never above ``J^T J``'s: their difference is ``(J_A - J_B)^T (J_A -
+    J_B) / 4``.)
     """
     if halves is None:
         return inverse_normal(jac)
@@ -86,7 +86,7 @@ def inverse_curvature(jac, halves=None):
         values, vectors, used, norms = _against_normal(*halves)
     except linalg.LinAlgError:
         return inverse_normal(jac)
-    inner = (vectors / np.clip(values, CURVATURE_FLOOR, 1.0)) @ vectors.T
+    inner = (vectors / np.maximum(values, CURVATURE_FLOOR)) @ vectors.T
     out = np.zeros((jac.shape[1],) * 2)
     out[np.ix_(used, used)] = inner / np.outer(norms[used], norms[used])
     return out
