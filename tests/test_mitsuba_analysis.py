@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from scatterscope.analysis import NOISY_MODEL
 from scatterscope.cli import main
 
 OUTPUTS = {"result.json", "viewer.h5", "single.tiff", "multiple.tiff", "lightfield.h5", "capture_image.tiff",
@@ -45,3 +46,5 @@ def test_analyze_recovers_the_mitsuba_medium(mitsuba, tmp_path, capsys, case):
         lo, hi = channel["intervals_95"][name]
         assert lo <= value <= hi, f"{case}: the truth {name} = {value} lies outside [{lo}, {hi}]"
     assert channel["at_bound"] == [] and channel["diagnostics"] == []
+    # the final model's noise, as a share of J^T J in its noisiest direction (milk-a: 0.02), under NOISY_MODEL
+    assert 0.0 < channel["fit"]["noise_share"] < NOISY_MODEL

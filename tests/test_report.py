@@ -247,3 +247,9 @@ def test_a_result_from_before_reduced_scattering_still_reports(analysis, tmp_pat
     assert "<td>sigma_a</td>" in html and "reduced_sigma_s" not in html
     row = _rows(record, "capture", old, "done", 1.0)[0]
     assert math.isnan(row["reduced_sigma_s"]) and math.isnan(row["reduced_sigma_s_lo"]) and row["g"] == ch["g"]
+
+
+def test_a_deterministic_fit_records_no_noise_share(analysis):
+    # the plane model has no Monte Carlo noise: null, not a number (the slab's: test_mitsuba_analysis)
+    ch = json.loads((analysis / "result.json").read_text())["channels"][0]
+    assert "noise_share" in ch["fit"] and ch["fit"]["noise_share"] is None

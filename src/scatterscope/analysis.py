@@ -201,6 +201,7 @@ class Result:
 # the corrected fit compares means over blocks of this many px a side (fit.objective.Objective): a render's or a
 # camera's noise is heavy-tailed in the dim pixels, and per-pixel weights then favour the low ones
 FIT_BLOCK = 4
+NOISY_MODEL = 0.75  # the final model's noise share (Estimate.noise_share) past which the analysis says so
 SLAB_PHOTONS = (2_000_000, 200_000)  # the slab's final and search models (their Monte Carlo noise: docs/analysis.md)
 
 
@@ -279,6 +280,9 @@ def _channel(single, multiple, variances, samples, geometry, patterns, estimator
     if not estimate.success:  # docs/validation.md: such fits' intervals held the truth 68 times in 84
         diagnostics.append(f"the corrected fit did not converge ({estimate.message}): in the coverage studies of "
                            "simulated slab captures the 95 % intervals of such fits held the truth about four times in five")
+    if estimate.noise_share > NOISY_MODEL:
+        diagnostics.append(f"the slab model's Monte Carlo noise is {estimate.noise_share:.0%} of the fit's curvature in "
+                           "one direction: the intervals there are widened for it, up to 4 times (docs/analysis.md)")
     stage("corrected fit")
     progress(0.85, "mapping the fit landscape")
     grid = landscape(single, multiple, search, estimate, **blocks)

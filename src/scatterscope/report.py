@@ -33,9 +33,15 @@ def _estimate_record(estimate, intervals=True):
         out["at_bound"] = [name for name in PARAMETERS if estimate.at_bound(name)]
         out["fit"] = {"method": estimate.method, "success": estimate.success, "message": estimate.message,
                       "nfev": estimate.nfev, "ndata": estimate.ndata, "nvarys": estimate.nvarys,
-                      "chisqr": estimate.chisqr, "redchi": estimate.redchi, "correlation": estimate.correl}
+                      "chisqr": estimate.chisqr, "redchi": estimate.redchi, "noise_share": _finite(estimate.noise_share),
+                      "correlation": estimate.correl}
     out["residual"] = estimate.rms_misfit
     return out
+
+
+def _finite(value):
+    """``value``, or ``None`` (JSON's null) where it is NaN."""
+    return None if value != value else value
 
 
 def presets_record(channels, unit):

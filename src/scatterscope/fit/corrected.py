@@ -83,7 +83,8 @@ def fit_corrected(single, multiple, forward, start, *, blur=0.0, fit_blur=True, 
         cov[:jac.shape[1], :jac.shape[1]] += noise
     return Estimate(*(float(v) for v in theta[:4]), relative_rms(res, fine), forward.bounces, float(theta[4]), cov,
                     method=method, success=ending[0], message=ending[1], nfev=coarse.evaluations + fine.evaluations,
-                    ndata=data_points(fine), nvarys=jac.shape[1], chisqr=float(res @ res))
+                    ndata=data_points(fine), nvarys=jac.shape[1], chisqr=float(res @ res),
+                    noise_share=math.nan if halves is None else noise_share(*halves))
 
 
 def held_at_bound(jac, theta):

@@ -33,7 +33,9 @@ class Estimate:
     where they are the noise's), ``redchi``, ``var_names``, ``covar``,
     ``correl``, ``at_bounds``, ``fit_report()`` and ``_repr_html_()``.
     ``rms_misfit`` is the RMS of the weighted residual per data point, ``sqrt(chisqr / ndata)``: a
-    relative misfit (``result.json``'s ``residual``).
+    relative misfit (``result.json``'s ``residual``). ``noise_share`` is, for a Monte Carlo model, the
+    largest share of ``J^T J`` that is the model's own noise in any direction (``fit.uncertainty.noise_share``;
+    the intervals are taken without it, ``inverse_curvature``), NaN for a deterministic one.
 
     Attributes
     ----------
@@ -51,7 +53,7 @@ class Estimate:
     cov : ndarray of shape (5, 5)
     unit : str
         Of the coefficients: "1/px" from the fit, the capture's in a ``Result``.
-    method, success, message, nfev, ndata, nvarys, chisqr
+    method, success, message, nfev, ndata, nvarys, chisqr, noise_share
         How the fit went, as above.
     """
 
@@ -71,6 +73,7 @@ class Estimate:
     ndata: int = 0
     nvarys: int = 0
     chisqr: float = math.nan
+    noise_share: float = math.nan
 
     def __repr__(self):
         return (f"Estimate(sigma_t={self.sigma_t:.5g} {self.unit}, albedo={self.albedo:.4f}, g={self.g:.4f}, "
