@@ -282,7 +282,7 @@ def _channel(single, multiple, variances, samples, geometry, patterns, estimator
                            "simulated slab captures the 95 % intervals of such fits held the truth about four times in five")
     if estimate.noise_share > NOISY_MODEL:
         diagnostics.append(f"the slab model's Monte Carlo noise is {estimate.noise_share:.0%} of the fit's curvature in "
-                           "one direction: the intervals there are widened for it, up to 4 times (docs/analysis.md)")
+                           "one direction: the intervals are widened for it, most along that direction (docs/analysis.md)")
     stage("corrected fit")
     progress(0.85, "mapping the fit landscape")
     grid = landscape(single, multiple, search, estimate, **blocks)

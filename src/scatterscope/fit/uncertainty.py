@@ -59,7 +59,7 @@ def noise_share(jac_a, jac_b):
     return float(1.0 - values.min())
 
 
-CURVATURE_FLOOR = 1.0 / 16.0  # of J^T J's, in any direction: a standard error at most 4 times J^T J's
+CURVATURE_FLOOR = 1.0 / 16.0  # of J^T J's, in any direction: the bread at most 16 times (J^T J)^-1 there
 
 
 def inverse_curvature(jac, halves=None):
