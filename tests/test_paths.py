@@ -186,7 +186,7 @@ def test_the_final_fit_returns_the_residual_at_its_estimate():
     target = objective.Objective(model, single, multiple, 0.3, block=4)
     model.anchor(0.3, 0.2)
     start = np.array([0.3, 0.27, 0.2, target.weigh_by_model(0.3, 0.27, 0.2, 0.3), 0.3])
-    theta, _, res, _, _ = corrected._anchored_gauss_newton(target, start, False, steps=1)
+    theta, _, res, _, _, _ = corrected._anchored_gauss_newton(target, start, False, steps=1)
     at_anchor, at_estimate = target.theta_residual(start), target.theta_residual(theta)
     assert theta[2] < 0.15 and at_anchor @ at_anchor > 3 * (at_estimate @ at_estimate)  # measured 0.12; 6.5 times
     # the linear step's residual is off the model's by its quadratic part only: measured 0.18 of the anchor's

@@ -67,9 +67,9 @@ def fit_corrected(single, multiple, forward, start, *, blur=0.0, fit_blur=True, 
         progress(0.8, "refining at full resolution")
     fine = Objective(forward, single, multiple, blur, **objective)
     theta = np.array([sigma_t, sigma_s, g, fine.weigh_by_model(sigma_t, sigma_s, g, blur), blur])
-    halves = None
+    halves, crossed = None, (None, None)
     if forward is not search and hasattr(forward, "anchor") and forward.estimator == "fit":
-        theta, jac, res, ending, halves = _anchored_gauss_newton(fine, theta, fit_blur)
+        theta, jac, res, ending, halves, crossed = _anchored_gauss_newton(fine, theta, fit_blur)
         method = "trust-region search (SciPy least_squares, trf) on the search model, then Gauss-Newton anchored anew at each step"
     else:  # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
         theta, jac, res, ending = _gauss_newton(fine, theta, fit_blur, steps=0 if forward is search else 3)
@@ -77,7 +77,8 @@ def fit_corrected(single, multiple, forward, start, *, blur=0.0, fit_blur=True, 
     jac = held_at_bound(jac, theta)
     bread = inverse_curvature(jac, None if halves is None else [held_at_bound(h, theta) for h in halves])
     cov = np.full((len(NAMES),) * 2, np.nan)
-    cov[:jac.shape[1], :jac.shape[1]] = residual_covariance(jac, res, fine.shapes, bread)
+    cov[:jac.shape[1], :jac.shape[1]] = residual_covariance(jac, crossed[0] if halves else res, fine.shapes, bread,
+                                                             crossed[1])
     noise = model_noise(fine, theta, jac, bread)
     if noise is not None:
         cov[:jac.shape[1], :jac.shape[1]] += noise
@@ -269,8 +270,9 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=(1.0, 0.1), 
     truth).
 
     Returns the parameters, the Jacobian (all the photons) at the last anchor, the residual at the parameters
-    (linearly from the anchor's, as the last step was taken), ``(success, message)`` and the Jacobians of the
-    two halves at the last anchor (for ``inverse_curvature``).
+    (linearly from the anchor's, as the last step was taken), ``(success, message)``, the Jacobians of the
+    two halves at the last anchor (for ``inverse_curvature``) and their residuals at the parameters (for
+    ``residual_covariance``, crossed).
     """
     forward, free = objective.forward, 5 if fit_blur else 4
     for count in range(1, steps + 1):
@@ -290,11 +292,12 @@ def _anchored_gauss_newton(objective, theta, fit_blur, steps=6, tol=(1.0, 0.1), 
         step *= min(1.0, *(r / max(abs(m), 1e-300) for r, m in zip(reach, moves)))
         moved = bounded(theta + np.append(step, [0.0] * (len(NAMES) - free)))
         if last:
-            res = res + jac @ (moved - theta)[:free]  # at the estimate: the step's own linear model
+            taken = (moved - theta)[:free]
+            res = res + jac @ taken  # at the estimate: the step's own linear model
             within = f"{tol[0]:g} of its standard error" if full else f"{tol[1]:g} of its standard error plus its noise"
             ending = (converged, f"every step within {within} at anchor {count}" if converged else
                       f"stopped at anchor {steps}, the steps still longer than the noise allows")
-            return moved, jac, res, ending, (jac_a, jac_b)
+            return moved, jac, res, ending, (jac_a, jac_b), (res_a + jac_a @ taken, res_b + jac_b @ taken)
         theta = moved
 
 

@@ -92,10 +92,12 @@ def inverse_curvature(jac, halves=None):
     return out
 
 
-def iid_covariance(jac, res, n_params, bread=None):
-    """``s^2 (J^T J)^-1`` with ``s^2`` the residual variance per degree of freedom (``bread`` for ``(J^T J)^-1``)."""
+def iid_covariance(jac, res, n_params, bread=None, other=None):
+    """``s^2 (J^T J)^-1`` with ``s^2`` the residual variance per degree of freedom (``bread`` for ``(J^T J)^-1``;
+    with ``other``, ``s^2`` from ``res . other``: ``spatial_covariance``'s crossed residuals, at least 0)."""
     dof = max(res.size - n_params, 1)
-    return (inverse_normal(jac) if bread is None else bread) * float(res @ res) / dof
+    square = float(res @ res) if other is None else max(float(res @ other), 0.0)
+    return (inverse_normal(jac) if bread is None else bread) * square / dof
 
 
 def _newey_west_lag(n):
@@ -103,7 +105,18 @@ def _newey_west_lag(n):
     return int(4.0 * (n / 100.0) ** (2.0 / 9.0))
 
 
-def spatial_covariance(jac, res, shapes, bread=None):
+def _scores(jac, res, shapes):
+    """``J_i r_i`` on each grid of ``shapes``, the images on one grid summed cell by cell."""
+    grids, start = {}, 0
+    for shape in shapes:
+        n = int(np.prod(shape))
+        scores = (jac[start:start + n] * res[start:start + n, None]).reshape(tuple(shape) + (jac.shape[1],))
+        grids[tuple(shape)] = grids.get(tuple(shape), 0.0) + scores
+        start += n
+    return grids
+
+
+def spatial_covariance(jac, res, shapes, bread=None, other=None):
     """The sandwich covariance ``B M B`` of a least-squares fit whose residuals are correlated in space.
 
     ``B = (J^T J)^-1`` (or ``bread``: ``inverse_curvature``); ``M`` sums the scores ``J_i r_i`` of every pair of
@@ -119,32 +132,37 @@ def spatial_covariance(jac, res, shapes, bread=None):
     residuals correlated over a few cells (model error has structure) it
     widens the intervals by what that correlation costs, where
     ``iid_covariance`` would count every cell as independent.
+
+    ``other``: the residual of an independent draw of a Monte Carlo model
+    (the other half of its photons; ``res`` the first's). The scores are
+    then crossed, ``J_i r_A,i`` with ``J_j r_B,j`` (symmetrised): the
+    data's noise and the model's error, which the halves share, stay; the
+    model's own noise, which ``model_noise`` counts, drops out (it is not
+    PSD then; ``residual_covariance`` bounds it).
     """
     jac = np.asarray(jac)
     p = jac.shape[1]
-    grids, start = {}, 0
-    for shape in shapes:
-        n = int(np.prod(shape))
-        scores = (jac[start:start + n] * res[start:start + n, None]).reshape(tuple(shape) + (p,))
-        grids[tuple(shape)] = grids.get(tuple(shape), 0.0) + scores
-        start += n
+    left = _scores(jac, res, shapes)
+    right = left if other is None else _scores(jac, other, shapes)
     meat = np.zeros((p, p))
-    for shape, scores in grids.items():
+    for shape, scores in left.items():
+        crossed = right[shape]
         lag_y, lag_x = (_newey_west_lag(side) for side in shape)
         for dy in range(-lag_y, lag_y + 1):
             for dx in range(-lag_x, lag_x + 1):
                 weight = (1.0 - abs(dy) / (lag_y + 1)) * (1.0 - abs(dx) / (lag_x + 1))
                 a = scores[max(dy, 0):shape[0] + min(dy, 0), max(dx, 0):shape[1] + min(dx, 0)]
-                b = scores[max(-dy, 0):shape[0] + min(-dy, 0), max(-dx, 0):shape[1] + min(-dx, 0)]
+                b = crossed[max(-dy, 0):shape[0] + min(-dy, 0), max(-dx, 0):shape[1] + min(-dx, 0)]
                 meat += weight * np.einsum("yxp,yxq->pq", a, b)
+    meat = (meat + meat.T) / 2
     used = np.count_nonzero(np.any(jac != 0.0, axis=1))
     bread = inverse_normal(jac) if bread is None else bread
     return bread @ meat @ bread * used / max(used - p, 1)
 
 
-def residual_covariance(jac, res, shapes, bread=None):
+def residual_covariance(jac, res, shapes, bread=None, other=None):
     """``spatial_covariance``, never below ``iid_covariance`` (independent residuals) in any direction, both through
-    ``bread`` (``inverse_curvature``; ``(J^T J)^-1`` by default).
+    ``bread`` (``inverse_curvature``; ``(J^T J)^-1`` by default), both of ``res`` crossed with ``other`` where given.
 
     ``iid + E`` with ``E`` the positive part of ``spatial - iid`` bounds both
     from above: a HAC estimate from a few hundred cells can come out below
@@ -152,8 +170,8 @@ def residual_covariance(jac, res, shapes, bread=None):
     neighbours), and an interval narrower than independent noise allows
     would claim more than the data hold.
     """
-    iid = iid_covariance(jac, res, jac.shape[1], bread)
-    values, vectors = np.linalg.eigh(spatial_covariance(jac, res, shapes, bread) - iid)
+    iid = iid_covariance(jac, res, jac.shape[1], bread, other)
+    values, vectors = np.linalg.eigh(spatial_covariance(jac, res, shapes, bread, other) - iid)
     return iid + (vectors * np.maximum(values, 0.0)) @ vectors.T
 
 
