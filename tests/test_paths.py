@@ -239,6 +239,30 @@ def test_the_intervals_bread_is_the_curvature_without_the_models_noise():
     assert wide[1, 1] == pytest.approx(inverse_normal(j0)[1, 1], rel=1e-9)
 
 
+def test_crossed_halves_residuals_leave_the_models_noise_out_of_the_sandwich():
+    # residuals r_A = e - n_A and r_B = e - n_B: the data's noise e (variance 1) shared, each half's model noise n
+    # (variance 2) its own, so their mean r holds e and half of n's variance (2 in all). Through r the intervals
+    # claim var 2 (J^T J)^-1; through r_A crossed with r_B var 1, the data's alone, as the jackknife of the model's
+    # noise adds that noise once. The independent-residual part to 4 % (10000 cells); the spatial one (a
+    # 100 x 100 grid, Newey-West lag 4, floored at the former) is noisier, measured 0.48-0.58 of r's over five
+    # draws, so their mean is held to [0.45, 0.6] (1 if the crossing left the noise in).
+    from scatterscope.fit.uncertainty import iid_covariance, inverse_normal, residual_covariance
+    ratios = []
+    for seed in range(2, 7):
+        rng = np.random.default_rng(seed)
+        jac, e = rng.normal(size=(10_000, 2)), rng.normal(size=10_000)
+        ra, rb = (e - math.sqrt(2.0) * rng.normal(size=10_000) for _ in range(2))
+        base = np.diag(inverse_normal(jac))
+        if seed == 2:
+            np.testing.assert_allclose(np.diag(iid_covariance(jac, (ra + rb) / 2, 2)) / base, 2.0, rtol=0.04)
+            np.testing.assert_allclose(np.diag(iid_covariance(jac, ra, 2, other=rb)) / base, 1.0, rtol=0.04)
+            assert not np.any(iid_covariance(jac, ra, 2, other=-ra))  # anticorrelated halves: none left, not less
+        plain = residual_covariance(jac, (ra + rb) / 2, [(100, 100)])
+        crossed = residual_covariance(jac, ra, [(100, 100)], other=rb)
+        ratios += list(np.diag(crossed) / np.diag(plain))
+    assert 0.45 < np.mean(ratios) < 0.6
+
+
 def test_a_step_past_the_blurs_bound_is_the_bounded_least_squares_step():
     # Noise-free halves (both the same): the step must be the least-squares step within the box, SciPy's lsq_linear;
     # clipped after the fact instead (the blur to 0, the others as if it had gone below), it is not.
