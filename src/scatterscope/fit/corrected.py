@@ -27,7 +27,8 @@ def fit_corrected(single, multiple, forward, start, *, blur=0.0, fit_blur=True, 
     paths anchored anew at each, ``_anchored_gauss_newton``), whose Jacobian
     also gives the intervals: the residual's scatter, plus, for a Monte
     Carlo model, its own noise (``model_noise``), both through the curvature
-    of the misfit without the model's noise (``inverse_curvature``).
+    of the misfit without the model's noise (``inverse_curvature``), the
+    residual's scatter from its halves' residuals crossed (without it too).
 
     Parameters
     ----------
