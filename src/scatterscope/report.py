@@ -42,7 +42,7 @@ def _estimate_record(estimate, intervals=True):
 
 def _finite(value):
     """``value``, or ``None`` (JSON's null) where it is NaN."""
-    return None if value != value else value
+    return None if np.isnan(value) else value
 
 
 def presets_record(channels, unit):

@@ -68,18 +68,18 @@ def fit_corrected(single, multiple, forward, start, *, blur=0.0, fit_blur=True, 
         progress(0.8, "refining at full resolution")
     fine = Objective(forward, single, multiple, blur, **objective)
     theta = np.array([sigma_t, sigma_s, g, fine.weigh_by_model(sigma_t, sigma_s, g, blur), blur])
-    halves, crossed = None, (None, None)
+    halves = None
     if forward is not search and hasattr(forward, "anchor") and forward.estimator == "fit":
         theta, jac, res, ending, halves, crossed = _anchored_gauss_newton(fine, theta, fit_blur)
         method = "trust-region search (SciPy least_squares, trf) on the search model, then Gauss-Newton anchored anew at each step"
     else:  # on the search's own model the search has converged: the Jacobian is wanted only for the intervals
         theta, jac, res, ending = _gauss_newton(fine, theta, fit_blur, steps=0 if forward is search else 3)
+        crossed = (res, None)  # a deterministic model: its residual alone
         method = "trust-region search (SciPy least_squares, trf), then Gauss-Newton"
     jac = held_at_bound(jac, theta)
     bread = inverse_curvature(jac, None if halves is None else [held_at_bound(h, theta) for h in halves])
     cov = np.full((len(NAMES),) * 2, np.nan)
-    cov[:jac.shape[1], :jac.shape[1]] = residual_covariance(jac, crossed[0] if halves else res, fine.shapes, bread,
-                                                             crossed[1])
+    cov[:jac.shape[1], :jac.shape[1]] = residual_covariance(jac, crossed[0], fine.shapes, bread, crossed[1])
     noise = model_noise(fine, theta, jac, bread)
     if noise is not None:
         cov[:jac.shape[1], :jac.shape[1]] += noise
